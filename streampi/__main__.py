@@ -1,0 +1,3 @@
+from streampi.cli import main
+
+raise SystemExit(main())
