@@ -1,0 +1,80 @@
+"""Decode a dataset's videos once into uint8 memmaps, so CPU training never waits on a decoder.
+
+``<cache_dir>/<camera>.npy`` holds (N, H, W, 3) uint8 indexed by the dataset's global frame index.
+A manifest records which dataset it was built from; a cache that does not match (or whose build
+was interrupted) is rebuilt.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from streampi.data.lerobot import EPISODES_PATH, LeRobotDataset
+
+
+def _fingerprint(ds: LeRobotDataset) -> dict:
+    return {
+        "root": str(ds.root.resolve()),
+        "total_frames": ds.num_frames,
+        "total_episodes": ds.num_episodes,
+        "episodes_mtime_ns": (ds.root / EPISODES_PATH).stat().st_mtime_ns,
+    }
+
+
+class FrameCache:
+    """Random access to every decoded frame: ``cache.gather(idx)``."""
+
+    def __init__(self, cache_dir: Path, cameras: tuple[str, ...]):
+        self.dir = Path(cache_dir)
+        self.cameras = cameras
+        self.arrays = {cam: np.load(self.dir / f"{cam}.npy", mmap_mode="r") for cam in cameras}
+
+    @classmethod
+    def build(cls, ds: LeRobotDataset, cache_dir: str | Path | None = None, cameras: Iterable[str] | None = None, progress: bool = False) -> "FrameCache":
+        """Open the cache for ``ds``, decoding the videos first if the cache is missing or stale."""
+        cameras = tuple(cameras or ds.cameras)
+        unknown = set(cameras) - set(ds.cameras)
+        if unknown:
+            raise ValueError(f"dataset has no camera {sorted(unknown)}; it has {ds.cameras}")
+        cache_dir = Path(cache_dir) if cache_dir is not None else ds.root / ".framecache"
+        manifest_path = cache_dir / "manifest.json"
+        want = {"fingerprint": _fingerprint(ds), "cameras": list(cameras), "complete": True}
+        if manifest_path.exists() and json.loads(manifest_path.read_text()) == want:
+            return cls(cache_dir, cameras)
+
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        manifest_path.unlink(missing_ok=True)  # marks the cache incomplete until the end
+        h, w = ds.image_shape
+        todo = [(cam, ep) for cam in cameras for ep in range(ds.num_episodes)]
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(todo), desc="decoding videos", unit="ep")
+        for cam in cameras:
+            arr = np.lib.format.open_memmap(cache_dir / f"{cam}.npy", mode="w+", dtype=np.uint8, shape=(ds.num_frames, h, w, 3))
+            for ep in range(ds.num_episodes):
+                a, b = ds.bounds[ep]
+                arr[a:b] = ds.episode_frames(ep, cam)
+                if bar is not None:
+                    bar.update(1)
+            arr.flush()
+            del arr
+        if bar is not None:
+            bar.close()
+        manifest_path.write_text(json.dumps(want, indent=2))
+        return cls(cache_dir, cameras)
+
+    @property
+    def num_frames(self) -> int:
+        return int(next(iter(self.arrays.values())).shape[0])
+
+    def gather(self, frames: np.ndarray, cameras: Iterable[str] | None = None) -> np.ndarray:
+        """frames (...,) global indices -> (..., V, H, W, 3) uint8."""
+        cams = tuple(cameras or self.cameras)
+        flat = np.asarray(frames).reshape(-1)
+        out = np.stack([self.arrays[c][flat] for c in cams], axis=1)  # (n, V, H, W, 3)
+        return out.reshape(*np.shape(frames), *out.shape[1:])
