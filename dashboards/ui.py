@@ -1,0 +1,329 @@
+"""The viser page: builds the layout once, then ``refresh()`` redraws what changed in the model.
+
+Layout: left panel = what the policy sees and remembers (three cameras, the KV-cache thumbnails);
+right panel = safety and controls (e-stop banner and buttons, instruction, cache reset, sim reset),
+node health; a panel below it holds the plots; the 3D scene shows both arms, the current and
+previous action chunk as gripper-tip trajectories and the path actually executed.
+
+Element ids/classes used by tests and users' scripts: ``#streampi-estop`` (``data-estop`` =
+latched | armed | unknown), ``.streampi-cache-thumb`` (one per cache entry, ``data-seq``),
+``#streampi-cache`` (``data-count``, ``data-policy``), ``#streampi-nodes``.
+"""
+from __future__ import annotations
+
+import base64
+import html
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import cv2
+import numpy as np
+import viser
+import viser.uplot
+
+from dashboards.model import (
+    PLOTS,
+    DashboardModel,
+    Thumb,
+    format_age,
+    polyline_segments,
+    trajectory_colors,
+)
+from streampi.types import CAMERAS
+
+
+@dataclass
+class Controls:
+    """What the page's buttons do. The node wires these to Zenoh; tests can pass plain functions.
+
+    Each returns a short message shown under the controls (or raises; the error is shown)."""
+
+    estop: Callable[[bool], str]  # True = engage (latched), False = release
+    set_instruction: Callable[[str], str]
+    reset_cache: Callable[[], str]
+    sim_reset: Callable[[str, int], str] | None = None  # (task, seed); None on real robots
+
+
+class ArmsScene:
+    """Both PiPER arms in the 3D scene, posed from the measured 14-dim state."""
+
+    def __init__(self, server: viser.ViserServer, urdf, base_poses: dict[str, tuple[np.ndarray, np.ndarray]]):
+        # urdf: a yourdfpy.URDF; base_poses: arm -> (position (3,), wxyz (4,)) of its base in the world
+        from viser.extras import ViserUrdf
+
+        self._urdfs = {}
+        for arm, (pos, wxyz) in base_poses.items():
+            server.scene.add_frame(f"/arms/{arm}", position=pos, wxyz=wxyz, show_axes=False)
+            self._urdfs[arm] = ViserUrdf(server, urdf, root_node_name=f"/arms/{arm}")
+        self._n = {arm: len(u.get_actuated_joint_names()) for arm, u in self._urdfs.items()}
+
+    def update(self, state: np.ndarray) -> None:
+        from streampi.types import arm_slice
+
+        for arm, u in self._urdfs.items():
+            q = state[arm_slice(arm)]
+            if not np.isfinite(q).all():
+                continue
+            n = self._n[arm]
+            # URDF actuated joints: 6 arm joints, then the fingers (each opens half the gripper width)
+            cfg = np.concatenate([q[:6], np.full(max(0, n - 6), q[6] / 2.0)])[:n]
+            u.update_cfg(cfg)
+
+
+def _jpeg_b64(image: np.ndarray, quality: int = 80) -> str:
+    ok, buf = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return base64.b64encode(buf.tobytes()).decode("ascii")
+
+
+class DashboardUI:
+    """Owns the viser handles; ``refresh(now)`` is called from one thread at ~30 Hz."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        model: DashboardModel,
+        controls: Controls,
+        *,
+        robot: str = "sim",
+        tasks: tuple[str, ...] = (),
+        arms: ArmsScene | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.server = server
+        self.model = model
+        self.controls = controls
+        self.arms = arms
+        self.clock = clock
+        self._drawn: dict[str, int] = {}
+        self._last: dict[str, float] = {}
+        self._thumb_b64: dict[tuple[int, float], str] = {}
+        self._estop_state = ""
+        self._lock = threading.Lock()  # refresh() vs button callbacks touching the same handles
+
+        gui = server.gui
+        gui.configure_theme(control_width="large", show_share_button=False, brand_color=(40, 90, 230))
+        server.scene.set_up_direction("+z")
+        server.scene.add_grid("/table", width=1.6, height=1.2, cell_size=0.1, position=(0.0, 0.0, 0.0))
+
+        # --- right (main) panel: safety first, then controls and health
+        self._estop_html = gui.add_html(self._estop_banner(None))
+        gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP).on_click(
+            lambda _: self._run(lambda: controls.estop(True))
+        )
+        gui.add_button("Release e-stop", color="gray").on_click(lambda _: self._run(lambda: controls.estop(False)))
+        with gui.add_folder("Policy", expand_by_default=True):
+            self._instruction = gui.add_text("Instruction", "")
+            gui.add_button("Send instruction").on_click(lambda _: self._run(lambda: controls.set_instruction(self._instruction.value)))
+            gui.add_button("Reset cache").on_click(lambda _: self._run(controls.reset_cache))
+        if controls.sim_reset is not None:
+            with gui.add_folder("Simulator", expand_by_default=True):
+                self._task = gui.add_dropdown("Task", tasks or ("default",), initial_value=(tasks or ("default",))[0])
+                self._seed = gui.add_number("Seed", 0, min=0, step=1)
+                gui.add_button("Reset sim").on_click(
+                    lambda _: self._run(lambda: controls.sim_reset(str(self._task.value), int(self._seed.value)))
+                )
+        self._message = gui.add_markdown(f"Robot namespace `{robot}`.")
+        with gui.add_folder("Nodes", expand_by_default=True):
+            self._nodes_html = gui.add_html(self._nodes_table(0.0))
+
+        # --- left panel: cameras and the cache
+        left = gui.add_panel()
+        with left.add_tab("Policy view", viser.Icon.CAMERA):
+            blank = np.zeros((48, 64, 3), dtype=np.uint8)
+            self._cams = {cam: gui.add_image(blank, label=cam, format="jpeg", jpeg_quality=80) for cam in CAMERAS}
+            self._cache_html = gui.add_html(self._cache_block([]))
+        left.dock_left()
+        left.set_width(340)
+
+        # --- plots, below the controls
+        plots = gui.add_panel()
+        with plots.add_tab("Timing", viser.Icon.CHART_LINE):
+            self._plots = {}
+            for name, label in PLOTS.items():
+                self._plots[name] = gui.add_uplot(
+                    data=(np.zeros(0), np.zeros(0)),
+                    series=(
+                        viser.uplot.Series(label="t [s]"),
+                        viser.uplot.Series(label=label, stroke="#2a5ae6", width=2),
+                    ),
+                    title=label,
+                    scales={"x": {"time": False}},
+                    aspect=2.5,
+                )
+        gui.main_panel.dock_right()
+        plots.dock_below(gui.main_panel)
+
+        # --- scene: chunk trajectories (current, previous faded) and the executed path
+        empty = np.zeros((1, 2, 3), dtype=np.float32)
+        self._lines = {}
+        for which in ("previous", "current", "executed"):
+            for arm in ("left", "right"):
+                self._lines[which, arm] = server.scene.add_line_segments(
+                    f"/chunk/{which}/{arm}", empty, (0, 0, 0), thickness=0.006 if which == "current" else 0.003, visible=False
+                )
+
+    # ---------------------------------------------------------------- controls
+    def _run(self, fn: Callable[[], str]) -> None:
+        try:
+            msg = fn()
+        except Exception as e:  # a failed command is shown, never crashes the page
+            msg = f"**error:** {type(e).__name__}: {e}"
+        self._message.content = str(msg)
+
+    # ---------------------------------------------------------------- renderers
+    @staticmethod
+    def _estop_banner(latched: bool | None) -> str:
+        if latched is None:
+            state, bg, text = "unknown", "#777", "EXECUTOR: NO STATUS"
+        elif latched:
+            state, bg, text = "latched", "#c8102e", "E-STOP LATCHED — press Release to re-arm"
+        else:
+            state, bg, text = "armed", "#1d8a3a", "EXECUTOR RUNNING"
+        return (
+            f'<div id="streampi-estop" data-estop="{state}" style="background:{bg};color:#fff;'
+            f'font-weight:700;font-size:16px;padding:10px;border-radius:6px;text-align:center;margin:4px 8px">'
+            f"{text}</div>"
+        )
+
+    def _thumb_src(self, t: Thumb) -> str:
+        key = (t.seq, t.timestamp)
+        if key not in self._thumb_b64:
+            self._thumb_b64[key] = _jpeg_b64(t.image)
+        return self._thumb_b64[key]
+
+    def _cache_block(self, thumbs: list[Thumb]) -> str:
+        cache = self.model.cache()
+        cells = []
+        for t in thumbs:
+            if t.image is not None:
+                img = f'<img src="data:image/jpeg;base64,{self._thumb_src(t)}" style="width:60px;display:block"/>'
+            else:  # the frame behind this entry was never seen here (e.g. the dashboard started later)
+                img = '<div style="width:60px;height:45px;background:#ccc"></div>'
+            cells.append(
+                f'<figure class="streampi-cache-thumb" data-seq="{t.seq}" style="margin:0;text-align:center;'
+                f'font-size:10px">{img}<figcaption>#{t.seq}<br/>{format_age(t.age)}</figcaption></figure>'
+            )
+        for _ in range(max(0, cache.capacity - len(thumbs))):  # free slots: the memory filling up
+            cells.append('<div style="width:60px;height:45px;border:1px dashed #999;box-sizing:border-box"></div>')
+        live = {(t.seq, t.timestamp) for t in thumbs}
+        self._thumb_b64 = {k: v for k, v in self._thumb_b64.items() if k in live}  # bounded memo
+        return (
+            f'<div id="streampi-cache" data-count="{len(thumbs)}" data-policy="{html.escape(cache.policy)}" '
+            f'style="padding:0 8px;font-size:12px"><div style="margin:4px 0"><b>KV cache</b>: '
+            f"{html.escape(cache.policy)} · {len(thumbs)}/{cache.capacity} units · last update: "
+            f'<b>{html.escape(cache.event or "—")}</b></div>'
+            f'<div style="display:flex;flex-wrap:wrap;gap:4px">{"".join(cells)}</div>'
+            f'<div style="color:#666;margin-top:2px">oldest → newest; age relative to the newest frame</div></div>'
+        )
+
+    def _nodes_table(self, now: float) -> str:
+        rows = []
+        for name, h in sorted(self.model.nodes().items()):
+            dot = "#1d8a3a" if h.alive else "#c8102e"
+            counters = {k: v for k, v in h.status.items() if isinstance(v, (int, float)) and ("malformed" in k or "drop" in k)}
+            extra = ", ".join(f"{k} {v:g}" for k, v in sorted(counters.items())) or ""
+            rows.append(
+                f'<tr data-node="{html.escape(name)}" data-alive="{int(h.alive)}"><td><span style="color:{dot}">●</span> '
+                f"{html.escape(name)}</td><td>{'up' if h.alive else 'DOWN'} {format_age(now - h.since)}</td>"
+                f"<td>{max(0, h.appearances - 1)}</td><td>{html.escape(extra)}</td></tr>"
+            )
+        own = self.model.malformed()
+        own_txt = ", ".join(f"{k}: {v}" for k, v in sorted(own.items())) or "none"
+        return (
+            '<div id="streampi-nodes" style="padding:0 8px;font-size:12px"><table style="width:100%">'
+            "<tr><th align=left>node</th><th align=left>state</th><th align=left>restarts</th>"
+            f"<th align=left>counters</th></tr>{''.join(rows) or '<tr><td colspan=4>no node seen yet</td></tr>'}</table>"
+            f"<div>malformed messages seen here: {html.escape(own_txt)}</div></div>"
+        )
+
+    # ---------------------------------------------------------------- refresh
+    def _changed(self, topic: str, versions: dict[str, int]) -> bool:
+        v = versions.get(topic, 0)
+        if self._drawn.get(topic) == v:
+            return False
+        self._drawn[topic] = v
+        return True
+
+    def _due(self, name: str, now: float, period: float) -> bool:
+        if now - self._last.get(name, -np.inf) < period:
+            return False
+        self._last[name] = now
+        return True
+
+    def refresh(self) -> None:
+        """Push every changed piece of state to the page (cheap when nothing changed)."""
+        now = self.clock()
+        v = self.model.versions()
+        with self._lock:
+            for cam, handle in self._cams.items():
+                if self._changed(f"image/{cam}", v):
+                    f = self.model.frame(cam)
+                    if f is not None:
+                        handle.image = f.image
+            if self._changed("executor", v) or self._estop_state == "":
+                latched = self.model.estop_latched()
+                state = {None: "unknown", True: "latched", False: "armed"}[latched]
+                if state != self._estop_state:
+                    self._estop_state = state
+                    self._estop_html.content = self._estop_banner(latched)
+            if self._due("cache", now, 0.1) and (self._changed("cache", v) or self._due("cache_age", now, 1.0)):
+                self._cache_html.content = self._cache_block(self.model.cache_thumbnails())
+            if self.arms is not None and self._due("arms", now, 1 / 30) and self._changed("state", v):
+                self.arms.update(self.model.state())
+            if self._changed("chunk", v):
+                self._draw_chunks()
+            if self._due("path", now, 0.1) and self._changed("path", v):
+                self._draw_path()
+            if self._due("plots", now, 0.25) and self._changed("plots", v):
+                self._draw_plots(now)
+            if self._due("nodes", now, 0.5):
+                self._nodes_html.content = self._nodes_table(now)
+            if self._changed("instruction", v) and not self._instruction.value:
+                self._instruction.value = self.model.instruction()
+
+    def _set_line(self, key: tuple[str, str], points: np.ndarray, colors: np.ndarray | None) -> None:
+        handle = self._lines[key]
+        if len(points) < 2:
+            handle.visible = False
+            return
+        segs, cols = polyline_segments(points, colors)
+        with self.server.atomic():
+            handle.points = segs
+            handle.colors = cols
+            handle.visible = True
+
+    def _draw_chunks(self) -> None:
+        current, previous = self.model.chunks()
+        for which, chunk, alpha in (("current", current, 1.0), ("previous", previous, 0.3)):
+            for i, arm in enumerate(("left", "right")):
+                if chunk is None or chunk.tips is None:
+                    self._lines[which, arm].visible = False
+                    continue
+                pts = chunk.tips[:, i]  # (H, 3), coloured early -> late
+                self._set_line((which, arm), pts, trajectory_colors(len(pts), alpha))
+
+    def _draw_path(self) -> None:
+        path = self.model.executed_path()
+        for i, arm in enumerate(("left", "right")):
+            pts = path[:, i] if len(path) else np.zeros((0, 3))
+            self._set_line(("executed", arm), pts, np.full((len(pts), 3), 60, dtype=np.uint8))
+
+    def _draw_plots(self, now: float) -> None:
+        for name, handle in self._plots.items():
+            t, y = self.model.series(name)
+            handle.data = (t - now, y)  # seconds before now
+
+    def run(self, stop: threading.Event, hz: float = 30.0) -> None:
+        """Refresh loop; returns when ``stop`` is set. Errors are printed and the loop goes on."""
+        period = 1.0 / hz
+        while not stop.is_set():
+            t0 = time.monotonic()
+            try:
+                self.refresh()
+            except Exception as e:  # keep the page alive; one bad frame must not end the dashboard
+                print(f"dashboard: refresh failed: {type(e).__name__}: {e}", flush=True)
+            stop.wait(max(0.0, period - (time.monotonic() - t0)))
