@@ -1,4 +1,5 @@
-"""StreamPI model package: configs, the batch contract, the model (added below as it lands)."""
+"""StreamPI model package: configs, the batch contract, the model, tokenizer/prompt/normalizer."""
 from .config import GemmaConfig, ModelConfig, VisionConfig, preset
+from .model import StreamPI
 
-__all__ = ["GemmaConfig", "ModelConfig", "VisionConfig", "preset"]
+__all__ = ["GemmaConfig", "ModelConfig", "StreamPI", "VisionConfig", "preset"]

@@ -1,0 +1,67 @@
+"""Preallocated per-layer key/value storage for the prefix (and scratch rows for the actions).
+
+Layout per layer (P = units x unit_len prefix rows, then H suffix rows):
+
+    k_raw (L, B, P, Hkv, d)    prefix keys *before* RoPE  -- what the cache really keeps
+    k     (L, B, P+H, Hkv, d)  keys rotated to the current positions (prefix), action keys (tail)
+    v     (L, B, P+H, Hkv, d)
+    valid (B, P+H), block (B, P+H), pos (B, P): per-row mask inputs and positions
+
+Keeping keys before RoPE is what lets the sliding cache re-base positions exactly: ``rotate``
+recomputes ``k`` from ``k_raw`` at new positions in one vectorized op, so nothing accumulates
+rounding error however often positions are re-based (rotating already-rotated keys by -d would).
+Denoising writes only the tail rows, so the prefix cache is never modified by it.
+"""
+from __future__ import annotations
+
+import torch
+
+from .config import ModelConfig
+from .gemma import apply_rope, rope_tables
+
+
+class KVCache:
+    def __init__(self, config: ModelConfig, batch: int, units: int, device=None, dtype=torch.float32):
+        c = config.backbone
+        self.config = config
+        self.units = units
+        self.unit_len = config.unit_len
+        self.prefix_len = units * config.unit_len
+        self.suffix_len = config.action_horizon
+        L, B, P, S = c.depth, batch, self.prefix_len, self.suffix_len
+        shape = (L, B, P + S, c.kv_heads, c.head_dim)
+        self.k_raw = torch.zeros(L, B, P, c.kv_heads, c.head_dim, device=device, dtype=dtype)
+        self.k = torch.zeros(shape, device=device, dtype=dtype)
+        self.v = torch.zeros(shape, device=device, dtype=dtype)
+        self.valid = torch.zeros(B, P + S, dtype=torch.bool, device=device)
+        self.block = torch.zeros(B, P + S, dtype=torch.long, device=device)
+        self.pos = torch.zeros(B, P, dtype=torch.long, device=device)
+
+    def clear(self) -> None:
+        """Forget every unit (their rows become invalid); storage is kept."""
+        self.valid.zero_()
+
+    def unit_rows(self, slot: int, count: int = 1) -> slice:
+        return slice(slot * self.unit_len, (slot + count) * self.unit_len)
+
+    @property
+    def suffix_rows(self) -> slice:
+        return slice(self.prefix_len, self.prefix_len + self.suffix_len)
+
+    def write_prefix(self, layer: int, rows: slice, k_raw: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> None:
+        self.k_raw[layer, :, rows] = k_raw
+        self.k[layer, :, rows] = k
+        self.v[layer, :, rows] = v
+
+    def write_suffix(self, layer: int, k: torch.Tensor, v: torch.Tensor) -> None:
+        self.k[layer, :, self.suffix_rows] = k
+        self.v[layer, :, self.suffix_rows] = v
+
+    def keys(self, layer: int, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.k[layer, :, :n], self.v[layer, :, :n]
+
+    def rotate(self, pos: torch.Tensor) -> None:
+        """Re-rotate every cached prefix key to positions pos (B, P), all layers at once."""
+        cos, sin = rope_tables(pos, self.k.shape[-1], self.config.rope_max_wavelength)
+        self.k[:, :, : self.prefix_len] = apply_rope(self.k_raw, cos, sin)
+        self.pos.copy_(pos)

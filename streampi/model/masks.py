@@ -1,0 +1,85 @@
+"""The attention mask and the position ids: one rule, used by training, recompute and the cache.
+
+Every token carries a *block id* (a non-decreasing integer along the sequence, the cumulative sum
+of "this token starts a new block" flags) and a *valid* flag. The one rule:
+
+    query i may attend key j  <=>  block[j] <= block[i]  and  valid[i]  and  valid[j]
+
+Layout of a prefix of T units (U = tokens per unit = V views x P image tokens + L prompt tokens):
+
+- ``intra_unit="bidirectional"`` (StreamPI): every unit is one block -> bidirectional inside a
+  unit, causal across units;
+- ``intra_unit="causal"`` (ablation): every prefix token starts its own block -> plain causal;
+- the H action tokens of the expert form one last block: they see every valid prefix token and
+  each other (bidirectionally), and no prefix token sees them.
+
+Position ids are ``cumsum(valid) - 1`` over the whole prefix, so padding and masked units do not
+advance RoPE and the first visible unit starts at 0; action tokens continue after the prefix
+(``n_valid_prefix + arange(H)``). Because RoPE only depends on position differences, adding the
+same constant to every position (the sliding cache's re-basing) changes nothing.
+"""
+from __future__ import annotations
+
+import torch
+
+SUFFIX_BLOCK = 1 << 40  # block id of the action tokens: after every prefix block
+
+
+def unit_block_ids(num_units: int, unit_len: int, intra_unit: str, first_unit: int = 0) -> torch.Tensor:
+    """(num_units * unit_len,) block ids for units ``first_unit .. first_unit + num_units - 1``.
+
+    Ids are unit_index * unit_len + offset, where offset is 0 for every token of a unit
+    (bidirectional) or the token's index inside its unit (causal ablation). Using unit_len as the
+    stride keeps ids of different units ordered whatever the intra-unit rule.
+    """
+    units = torch.arange(first_unit, first_unit + num_units).repeat_interleave(unit_len)
+    if intra_unit == "bidirectional":
+        offset = torch.zeros(unit_len, dtype=torch.long)
+    elif intra_unit == "causal":
+        offset = torch.arange(unit_len)
+    else:
+        raise ValueError(f"intra_unit must be 'bidirectional' or 'causal', got {intra_unit!r}")
+    return units * unit_len + offset.repeat(num_units)
+
+
+def attention_mask(q_block: torch.Tensor, k_block: torch.Tensor, q_valid: torch.Tensor, k_valid: torch.Tensor) -> torch.Tensor:
+    """(B, Nq, Nk) bool, True = may attend. Blocks (B or 1, N) long; valid (B, N) bool.
+
+    Rows of invalid queries are all False (callers never read those outputs; the attention op
+    lets such rows attend everywhere only to keep the arithmetic finite).
+    """
+    allowed = k_block[..., None, :] <= q_block[..., :, None]
+    return allowed & q_valid[..., :, None] & k_valid[..., None, :]
+
+
+def position_ids(valid: torch.Tensor, start: torch.Tensor | int = 0) -> torch.Tensor:
+    """(B, N) long: ``start + cumsum(valid) - 1``; invalid tokens repeat the last valid position.
+
+    Clamped at ``start`` so leading padding gets a harmless position (it is masked anyway).
+    """
+    pos = torch.cumsum(valid.long(), dim=-1) - 1
+    if isinstance(start, torch.Tensor):
+        start = start.reshape(-1, *([1] * (valid.dim() - 1)))
+    return pos.clamp_min(0) + start
+
+
+def prefix_layout(unit_valid: torch.Tensor, token_valid: torch.Tensor, intra_unit: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Block ids, validity and positions of a T-unit prefix.
+
+    unit_valid (B, T) bool; token_valid (B, T, U) bool (per-token validity inside each unit).
+    Returns block (1, T*U), valid (B, T*U), pos (B, T*U).
+    """
+    B, T, U = token_valid.shape
+    valid = (token_valid & unit_valid[..., None]).reshape(B, T * U)
+    block = unit_block_ids(T, U, intra_unit)[None]
+    return block, valid, position_ids(valid)
+
+
+def full_mask(prefix_block: torch.Tensor, prefix_valid: torch.Tensor, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mask over [prefix, H action tokens] for training: returns (mask (B, N+H, N+H), suffix_block (1, H))."""
+    B = prefix_valid.shape[0]
+    suffix_block = torch.full((1, horizon), SUFFIX_BLOCK, dtype=torch.long)
+    block = torch.cat([prefix_block.expand(B, -1), suffix_block.expand(B, -1)], dim=1)
+    valid = torch.cat([prefix_valid, torch.ones(B, horizon, dtype=torch.bool, device=prefix_valid.device)], dim=1)
+    block = block.to(prefix_valid.device)
+    return attention_mask(block, block, valid, valid), suffix_block

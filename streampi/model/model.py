@@ -1,0 +1,185 @@
+"""StreamPI: a pi0.5-style VLA whose prefix is T atomic units (all views + prompt of one step).
+
+    images (B,T,V,3,S,S) --ViT per view--> proj --\
+                                                     +--> units (B, T, U, D) --> backbone stream
+    tokens (B,T,L) --embed * sqrt(D)-----------------/
+    noisy actions (B,H,A) --action_in_proj--> expert stream (adaRMSNorm on the time embedding)
+    both streams share every layer's attention (expert.py) under the block mask (masks.py)
+    expert output --final adaRMSNorm--> action_out_proj --> velocity (B,H,A)
+
+T is not a parameter: it only changes the sequence length and the mask.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .batch import validate_batch
+from .config import ModelConfig
+from .expert import MoTLayer, run_layers
+from .flow import euler, flow_loss, noisy_actions, sample_time, time_embedding
+from .gemma import AdaRMSNorm, RMSNorm, rope_tables
+from .kvcache import KVCache
+from .masks import SUFFIX_BLOCK, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
+from .vision import VisionTower
+
+
+class StreamPI(nn.Module):
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        b, e = config.backbone, config.expert
+        self.vision = VisionTower(config.vision)
+        self.vision_proj = nn.Linear(config.vision.width, b.width)
+        self.embed = nn.Embedding(config.vocab_size, b.width)
+        self.layers = nn.ModuleList(MoTLayer(config) for _ in range(b.depth))
+        # The backbone's final norm is unused by flow matching (actions read only per-layer K/V);
+        # it is kept so pi0.5 weights import one-to-one and the parameter count matches.
+        self.backbone_norm = RMSNorm(b.width)
+        self.expert_norm = AdaRMSNorm(e.width, e.width)
+        self.action_in_proj = nn.Linear(config.action_dim, e.width)
+        self.action_out_proj = nn.Linear(e.width, config.action_dim)
+        self.time_mlp_in = nn.Linear(e.width, e.width)
+        self.time_mlp_out = nn.Linear(e.width, e.width)
+        if not _on_meta(self):
+            self.apply(_init)
+
+    # ---- embedding -------------------------------------------------------------------------
+    def embed_units(self, images: torch.Tensor, image_valid: torch.Tensor, tokens: torch.Tensor, token_valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Units (B, T, U, D) and per-token validity (B, T, U) from images (B,T,V,3,S,S) and prompts (B,T,L).
+
+        The ViT runs only on valid views; a missing view's slots are zeros and masked.
+        """
+        B, T, V = image_valid.shape
+        P = self.config.vision.tokens_per_view
+        D = self.config.backbone.width
+        flat_valid = image_valid.reshape(-1)
+        img_tokens = torch.zeros(B * T * V, P, D, device=images.device, dtype=self.vision_proj.weight.dtype)
+        if bool(flat_valid.any()):
+            views = images.reshape(B * T * V, *images.shape[3:])[flat_valid].to(img_tokens.dtype)
+            img_tokens[flat_valid] = self.vision_proj(self.vision(views))
+        img_tokens = img_tokens.reshape(B, T, V * P, D)
+        txt = self.embed(tokens) * math.sqrt(D)
+        units = torch.cat([img_tokens, txt.to(img_tokens.dtype)], dim=2)
+        valid = torch.cat([image_valid.repeat_interleave(P, dim=-1), token_valid], dim=-1)
+        return units, valid
+
+    def time_condition(self, t: torch.Tensor) -> torch.Tensor:
+        c = self.config
+        emb = time_embedding(t, c.expert.width, c.time_min_period, c.time_max_period).to(self.time_mlp_in.weight.dtype)
+        return F.silu(self.time_mlp_out(F.silu(self.time_mlp_in(emb))))
+
+    def _rope(self, pos: torch.Tensor):
+        c = self.config.backbone
+        return rope_tables(pos, c.head_dim, self.config.rope_max_wavelength)
+
+    def _velocity(self, cond: torch.Tensor, suf_out: torch.Tensor) -> torch.Tensor:
+        return self.action_out_proj(self.expert_norm(suf_out, cond)[0])
+
+    # ---- training --------------------------------------------------------------------------
+    def loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
+        """Flow-matching loss on a training batch (see batch.py); one joint pass over prefix + actions."""
+        c = self.config
+        B, T = validate_batch(batch, c)
+        device = batch["images"].device
+        unit_valid = batch["unit_valid"]
+        image_valid = batch["image_valid"] & unit_valid[..., None]  # masked units skip the ViT
+        units, tok_valid = self.embed_units(batch["images"], image_valid, batch["tokens"], batch["token_valid"])
+        block, valid, pos = prefix_layout(unit_valid, tok_valid, c.intra_unit)
+        block = block.to(device)
+        pre = units.reshape(B, T * c.unit_len, -1)
+        actions = batch["actions"]
+        noise = batch.get("noise")
+        if noise is None:
+            noise = torch.randn(actions.shape, generator=generator, device=device)
+        t = batch.get("time")
+        if t is None:
+            t = sample_time(B, generator, device)
+        x_t, target = noisy_actions(actions, noise, t)
+        cond = self.time_condition(t)
+        suf = self.action_in_proj(x_t.to(cond.dtype))
+        mask, _ = full_mask(block, valid, c.action_horizon)
+        suf_pos = valid.sum(-1, keepdim=True) + torch.arange(c.action_horizon, device=device)
+        out = run_layers(self.layers, pre, suf, cond, self._rope(pos), self._rope(suf_pos), mask)
+        return flow_loss(self._velocity(cond, out), target, batch["action_valid"])
+
+    # ---- inference with a KV cache ----------------------------------------------------------
+    def new_cache(self, batch: int, units: int) -> KVCache:
+        p = self.vision_proj.weight
+        return KVCache(self.config, batch, units, device=p.device, dtype=p.dtype)
+
+    @torch.no_grad()
+    def encode_units(self, cache: KVCache, slot: int, units: torch.Tensor, valid: torch.Tensor, first_unit: int, pos: torch.Tensor) -> None:
+        """Encode k consecutive units (B, k, U, D) into cache slots slot..slot+k-1.
+
+        ``first_unit`` is the running index of the first of them (its block id; later units have
+        larger ids), ``pos`` (B, k*U) their positions. Cached rows outside these slots must already
+        hold valid/block/rotated keys; the new units attend to them under the one mask rule.
+        """
+        B, k, U, _ = units.shape
+        rows = cache.unit_rows(slot, k)
+        valid = valid.reshape(B, k * U)
+        block = unit_block_ids(k, U, self.config.intra_unit, first_unit).to(valid.device)[None].expand(B, -1)
+        cache.valid[:, rows] = valid
+        cache.block[:, rows] = block
+        cache.pos[:, rows] = pos
+        P = cache.prefix_len
+        mask = attention_mask(block, cache.block[:, :P], valid, cache.valid[:, :P])
+        run_layers(self.layers, units.reshape(B, k * U, -1), None, None, self._rope(pos), None, mask,
+                   cache=cache, pre_rows=rows, num_keys=P)
+
+    @torch.no_grad()
+    def denoise(self, cache: KVCache, noise: torch.Tensor, num_steps: int | None = None) -> torch.Tensor:
+        """Euler-integrate actions (B, H, A) from noise, attending to the cached prefix (not modified)."""
+        c = self.config
+        B, H = noise.shape[0], c.action_horizon
+        P = cache.prefix_len
+        rows = cache.suffix_rows
+        cache.valid[:, rows] = True
+        cache.block[:, rows] = SUFFIX_BLOCK
+        suf_block = cache.block[:, rows]
+        mask = attention_mask(suf_block, cache.block, cache.valid[:, rows], cache.valid)  # (B, H, P+H)
+        suf_pos = cache.valid[:, :P].sum(-1, keepdim=True) + torch.arange(H, device=noise.device)
+        rope_suf = self._rope(suf_pos)
+
+        def velocity(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            cond = self.time_condition(t)
+            suf = self.action_in_proj(x.to(cond.dtype))
+            out = run_layers(self.layers, None, suf, cond, None, rope_suf, mask, cache=cache, num_keys=P + H)
+            return self._velocity(cond, out).float()
+
+        return euler(velocity, noise.float(), num_steps or c.num_denoise_steps)
+
+    @torch.no_grad()
+    def sample_actions(self, images, image_valid, tokens, token_valid, unit_valid, noise: torch.Tensor | None = None,
+                       num_steps: int | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Actions (B, H, A) for a whole window of T units encoded at once (no streaming state)."""
+        c = self.config
+        B, T = unit_valid.shape
+        units, tok_valid = self.embed_units(images, image_valid & unit_valid[..., None], tokens, token_valid)
+        valid = tok_valid & unit_valid[..., None]
+        cache = self.new_cache(B, T)
+        pos = position_ids(valid.reshape(B, -1))
+        self.encode_units(cache, 0, units, valid, 0, pos)
+        if noise is None:
+            noise = torch.randn(B, c.action_horizon, c.action_dim, generator=generator, device=units.device)
+        return self.denoise(cache, noise, num_steps)
+
+
+def _on_meta(module: nn.Module) -> bool:
+    return any(p.is_meta for p in module.parameters())
+
+
+def _init(m: nn.Module) -> None:
+    if isinstance(m, nn.Linear):
+        nn.init.normal_(m.weight, std=0.02)
+        if m.bias is not None:
+            nn.init.zeros_(m.bias)
+    elif isinstance(m, nn.Embedding):
+        nn.init.normal_(m.weight, std=0.02)
+    elif isinstance(m, AdaRMSNorm):
+        nn.init.zeros_(m.dense.weight)
+        nn.init.zeros_(m.dense.bias)

@@ -1,0 +1,56 @@
+"""The per-unit prompt: instruction + discretized state, ``"Task: ..., State: ...;\\nAction: "``.
+
+The state is first quantile-normalized (normalize.py), zero-padded to config.state_dim, clipped
+to [-1, 1] and binned into 256 equal bins (bin = floor((x + 1) / 2 * 256), 1.0 -> 255), as pi0.5.
+The instruction is lower-cased and stripped like openpi does. A prompt longer than
+config.max_prompt_len is an error (nothing is silently cut).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .config import ModelConfig
+from .tokenizer import make_tokenizer
+
+
+def discretize_state(norm_state: np.ndarray, dim: int, bins: int = 256) -> np.ndarray:
+    """(D,) normalized state -> (dim,) int bins in 0..bins-1 (zero-padded to dim first)."""
+    s = np.asarray(norm_state, np.float32).reshape(-1)
+    if s.shape[0] > dim:
+        raise ValueError(f"state has {s.shape[0]} dims, the model takes at most {dim}")
+    if not np.all(np.isfinite(s)):
+        raise ValueError("state contains NaN or inf")
+    s = np.concatenate([s, np.zeros(dim - s.shape[0], np.float32)])
+    edges = np.linspace(-1.0, 1.0, bins + 1)[:-1]
+    return (np.digitize(np.clip(s, -1.0, 1.0), edges) - 1).astype(np.int64)
+
+
+def clean_instruction(text: str) -> str:
+    return text.strip().replace("_", " ").replace("\n", " ").lower()
+
+
+class PromptBuilder:
+    """Builds (tokens (L,) int64, valid (L,) bool) for one unit; shared by data pipeline and policy."""
+
+    def __init__(self, config: ModelConfig, tokenizer=None):
+        self.config = config
+        self.tokenizer = tokenizer or make_tokenizer(config.tokenizer)
+        if self.tokenizer.vocab_size > config.vocab_size:
+            raise ValueError(f"tokenizer vocab {self.tokenizer.vocab_size} > model vocab {config.vocab_size}")
+
+    def ids(self, instruction: str, norm_state: np.ndarray) -> list[int]:
+        bins = discretize_state(norm_state, self.config.state_dim, self.config.state_bins)
+        ids = self.tokenizer.encode_prompt(clean_instruction(instruction), bins.tolist())
+        L = self.config.max_prompt_len
+        if len(ids) > L:
+            raise ValueError(f"prompt for instruction {instruction!r} is {len(ids)} tokens; the model's "
+                             f"max_prompt_len is {L} (shorten the instruction)")
+        return ids
+
+    def __call__(self, instruction: str, norm_state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ids = self.ids(instruction, norm_state)
+        L = self.config.max_prompt_len
+        tokens = np.full(L, self.tokenizer.pad_id, np.int64)
+        tokens[: len(ids)] = ids
+        valid = np.arange(L) < len(ids)
+        return tokens, valid

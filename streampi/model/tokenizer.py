@@ -1,0 +1,81 @@
+"""Tokenizers for the prompt. Default: byte-level (no downloads). Optional: SentencePiece (real pi0.5).
+
+Byte-level vocabulary (515 ids): 0 pad, 1 bos, 2 eos, 3..258 the UTF-8 bytes, 259..514 the 256
+state-bin symbols "0".."255". The state bins are written as text in the prompt, as pi0.5 does;
+the byte tokenizer just spells each bin number with one symbol instead of 1-3 digit bytes, which
+keeps the prompt short enough for CPU training. ``decode`` gives back the very same text.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+PAD, BOS, EOS = 0, 1, 2
+
+
+class ByteTokenizer:
+    byte_offset = 3
+    bin_offset = 3 + 256
+    vocab_size = 3 + 256 + 256
+    pad_id, bos_id, eos_id = PAD, BOS, EOS
+
+    def encode(self, text: str) -> list[int]:
+        return [b + self.byte_offset for b in text.encode("utf-8")]
+
+    def encode_prompt(self, task: str, bins: Sequence[int]) -> list[int]:
+        """``"Task: {task}, State: {b0 b1 ...};\\nAction: "`` with one symbol per state bin, after bos."""
+        if any(not 0 <= int(b) < 256 for b in bins):
+            raise ValueError("state bins must lie in 0..255")
+        return [BOS, *self.encode(f"Task: {task}, State: "), *(self.bin_offset + int(b) for b in bins), *self.encode(";\nAction: ")]
+
+    def decode(self, ids: Sequence[int]) -> str:
+        out: list[str] = []
+        buf = bytearray()
+        bins: list[str] = []
+        for i in ids:
+            i = int(i)
+            if self.bin_offset <= i < self.vocab_size:
+                bins.append(str(i - self.bin_offset))
+                continue
+            if bins:
+                buf.extend(" ".join(bins).encode())
+                bins = []
+            if self.byte_offset <= i < self.bin_offset:
+                buf.append(i - self.byte_offset)
+        if bins:
+            buf.extend(" ".join(bins).encode())
+        out.append(buf.decode("utf-8", errors="replace"))
+        return "".join(out)
+
+
+class SentencePieceTokenizer:
+    """The PaliGemma/Gemma SentencePiece model (for real pi0.5 weights). Needs the ``sentencepiece``
+    package and a local ``.model`` file; nothing is downloaded."""
+
+    def __init__(self, model_path: str):
+        try:
+            import sentencepiece  # noqa: PLC0415 - optional dependency
+        except ImportError as e:
+            raise ImportError("SentencePieceTokenizer needs the 'sentencepiece' package (pip install sentencepiece)") from e
+        self._sp = sentencepiece.SentencePieceProcessor(model_file=str(model_path))
+        self.vocab_size = self._sp.get_piece_size()
+        self.pad_id, self.bos_id, self.eos_id = 0, self._sp.bos_id(), self._sp.eos_id()
+
+    def encode(self, text: str) -> list[int]:
+        return list(self._sp.encode(text))
+
+    def encode_prompt(self, task: str, bins: Sequence[int]) -> list[int]:
+        text = f"Task: {task}, State: {' '.join(str(int(b)) for b in bins)};\nAction: "
+        return [self.bos_id, *self.encode(text)]
+
+    def decode(self, ids: Sequence[int]) -> str:
+        return self._sp.decode([int(i) for i in ids if int(i) != self.pad_id])
+
+
+def make_tokenizer(kind: str = "bytes", model_path: str | None = None):
+    if kind == "bytes":
+        return ByteTokenizer()
+    if kind == "sentencepiece":
+        if not model_path:
+            raise ValueError("tokenizer 'sentencepiece' needs model_path to a local .model file")
+        return SentencePieceTokenizer(model_path)
+    raise ValueError(f"unknown tokenizer {kind!r}")
