@@ -1,0 +1,46 @@
+"""``streampi node <name> [args]``: run one node in this process; ``--list`` prints the manifests."""
+from __future__ import annotations
+
+import importlib
+import sys
+
+# node type -> module exposing MANIFEST and main(argv) -> int
+NODES: dict[str, str] = {
+    "camera": "nodes.camera",
+    "sim": "nodes.sim",
+    "policy": "nodes.policy",
+    "executor": "nodes.executor",
+    "arm": "nodes.arm",
+    "dashboard": "dashboards.node",
+}
+
+
+def manifest(name: str):
+    """The manifest of a node type (imports its module)."""
+    return importlib.import_module(NODES[name]).MANIFEST
+
+
+def describe(name: str) -> str:
+    m = manifest(name)
+    lines = [f"{m.node}: {m.doc}"]
+    for role, port in m.ports():
+        lines.append(f"  {role:<7} {port.key:<16} {port.doc}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: streampi node <name> [--robot R] [--zenoh-config F] [--connect EP] ... | --list\n")
+        print("nodes: " + ", ".join(NODES))
+        return 0
+    if argv[0] == "--list":
+        for name in NODES:
+            try:
+                print(describe(name) + "\n")
+            except ImportError as e:
+                print(f"{name}: not available ({e})\n")
+        return 0
+    if argv[0] not in NODES:
+        print(f"streampi node: unknown node {argv[0]!r}; one of {', '.join(NODES)}", file=sys.stderr)
+        return 2
+    return int(importlib.import_module(NODES[argv[0]]).main(argv[1:]) or 0)

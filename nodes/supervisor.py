@@ -1,0 +1,362 @@
+"""``streampi launch <stack.toml>``: one OS process per node, restarts, health, ordered shutdown.
+
+The supervisor hosts the Zenoh router session the nodes connect to (PyPI has no zenohd), starts
+each node as ``python -m streampi node <type> ...`` in its own process group with its own log
+file, restarts it on failure with exponential backoff up to a maximum count, follows health
+through the nodes' liveliness tokens and heartbeats, and on SIGINT/SIGTERM stops the nodes in
+reverse start order (SIGINT, then SIGKILL of the whole group after a grace period).
+
+Stack file (TOML):
+
+    robot = "sim"                      # key namespace streampi/<robot>/
+    log_dir = "logs"                   # per-node log files + status.json (relative to the cwd)
+    [router]                           # the hosted router; enabled = false uses zenoh.json5 as is
+    listen = ["tcp/127.0.0.1:7447"]
+    connect = []                       # other hosts' routers (multi-machine)
+    [[node]]
+    name = "sim"                       # instance name (liveliness token, log file)
+    type = "sim"                       # node module (streampi node <type>); default: name
+    args = ["--task", "shell_game"]
+    restart = "on-failure"             # "no" | "on-failure" | "always"
+    max_restarts = 5
+    backoff = 0.5                      # first restart delay [s], doubled each time, capped at 10 s
+    env = { OMP_NUM_THREADS = "1" }
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from nodes import messages as M
+from nodes.keys import Keys
+from nodes.node import DEFAULT_CONFIG, open_session, watch_alive, zenoh_config
+
+log = logging.getLogger("streampi.supervisor")
+REPO = Path(__file__).resolve().parents[1]
+BACKOFF_CAP = 10.0
+HEALTHY_AFTER = 30.0  # a node up this long gets its backoff reset
+STOP_GRACE = 2.0  # per node, SIGINT -> SIGKILL [s]
+STOP_DEADLINE = 4.0  # whole shutdown [s]
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    type: str
+    args: list[str] = field(default_factory=list)
+    restart: str = "on-failure"
+    max_restarts: int = 5
+    backoff: float = 0.5
+    env: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.restart not in ("no", "on-failure", "always"):
+            raise ValueError(f"node {self.name}: restart must be no, on-failure or always, not {self.restart!r}")
+
+
+@dataclass
+class StackSpec:
+    robot: str
+    nodes: list[NodeSpec]
+    log_dir: Path
+    router: bool = True
+    router_listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    router_connect: list[str] = field(default_factory=list)
+    zenoh_config: str = str(DEFAULT_CONFIG)
+
+
+def load(path: str | os.PathLike, **overrides: Any) -> StackSpec:
+    """Parse a stack TOML; ``overrides`` (robot, log_dir, router_listen, ...) win when not None."""
+    path = Path(path)
+    doc = tomllib.loads(path.read_text())
+    unknown = set(doc) - {"robot", "log_dir", "router", "node", "zenoh_config"}
+    if unknown:
+        raise ValueError(f"{path}: unknown top-level keys {sorted(unknown)}")
+    router = doc.get("router", {})
+    nodes = []
+    for entry in doc.get("node", []):
+        entry = dict(entry)
+        entry.setdefault("type", entry.get("name"))
+        entry["args"] = [str(a) for a in entry.get("args", [])]
+        nodes.append(NodeSpec(**entry))
+    names = [n.name for n in nodes]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{path}: node names must be unique: {names}")
+    spec = StackSpec(
+        robot=doc.get("robot", "sim"), nodes=nodes, log_dir=Path(doc.get("log_dir", "logs")).absolute(),
+        router=router.get("enabled", True), router_listen=list(router.get("listen", ["tcp/127.0.0.1:7447"])),
+        router_connect=list(router.get("connect", [])), zenoh_config=doc.get("zenoh_config", str(DEFAULT_CONFIG)))
+    for k, v in overrides.items():
+        if v is not None:
+            setattr(spec, k, Path(v) if k == "log_dir" else v)
+    Keys(spec.robot)  # validates the namespace
+    return spec
+
+
+def _loopback(endpoint: str) -> str:
+    """What a local node connects to for a router listening on ``endpoint``."""
+    return endpoint.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
+
+
+def _die_with_parent() -> None:
+    """Runs in the child before exec: SIGTERM it if the supervisor dies (even by kill -9)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class Child:
+    """One supervised node process and its restart bookkeeping."""
+
+    def __init__(self, spec: NodeSpec) -> None:
+        self.spec = spec
+        self.proc: subprocess.Popen | None = None
+        self.state = "pending"  # pending, running, backoff, exited, failed, stopped
+        self.restarts = 0
+        self.started_at = 0.0
+        self.next_start = 0.0
+        self.last_rc: int | None = None
+        self.alive = False  # liveliness token seen
+        self.heartbeat: M.Status | None = None
+        self.heartbeat_at = 0.0
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc is not None else None
+
+
+class Supervisor:
+    def __init__(self, spec: StackSpec, table: bool | None = None) -> None:
+        self.spec = spec
+        self.keys = Keys(spec.robot)
+        self.children = [Child(n) for n in spec.nodes]
+        self.by_name = {c.spec.name: c for c in self.children}
+        self.stop_event = threading.Event()
+        self.table = sys.stdout.isatty() if table is None else table
+        self.session = None
+        self._subs: list[Any] = []
+        self._lock = threading.Lock()
+        spec.log_dir.mkdir(parents=True, exist_ok=True)
+
+    # -- zenoh
+
+    def _open(self) -> None:
+        if self.spec.router:
+            cfg = zenoh_config(self.spec.zenoh_config, self.spec.router_connect, self.spec.router_listen, "router")
+            cfg.insert_json5("connect/exit_on_failure", "false")  # remote routers may come later
+        else:
+            cfg = zenoh_config(self.spec.zenoh_config)
+        self.session = open_session(cfg, wait=10.0, stop=self.stop_event, log=log)
+        self._subs.append(watch_alive(self.session, self.keys, self._on_alive))
+        self._subs.append(self.session.declare_subscriber(f"{self.keys.prefix}/status/*", self._on_status))
+
+    def _on_alive(self, name: str, alive: bool) -> None:
+        with self._lock:
+            if name in self.by_name:
+                self.by_name[name].alive = alive
+
+    def _on_status(self, sample: Any) -> None:
+        try:
+            msg = M.decode(sample.payload.to_bytes(), M.Status)
+        except M.DecodeError:
+            return
+        with self._lock:
+            if msg.node in self.by_name:
+                self.by_name[msg.node].heartbeat = msg
+                self.by_name[msg.node].heartbeat_at = time.monotonic()
+
+    # -- processes
+
+    def command(self, spec: NodeSpec) -> list[str]:
+        cmd = [sys.executable, "-m", "streampi", "node", spec.type, "--robot", self.spec.robot,
+               "--name", spec.name, "--zenoh-config", str(self.spec.zenoh_config)]
+        if self.spec.router:
+            for ep in self.spec.router_listen:
+                cmd += ["--connect", _loopback(ep)]
+        return cmd + list(spec.args)
+
+    def _start(self, child: Child) -> None:
+        logf = open(self.spec.log_dir / f"{child.spec.name}.log", "ab", buffering=0)
+        logf.write(f"\n==== {time.strftime('%Y-%m-%d %H:%M:%S')} start #{child.restarts}: "
+                   f"{' '.join(self.command(child.spec))}\n".encode())
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **child.spec.env}
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH", "")]))
+        child.proc = subprocess.Popen(self.command(child.spec), stdin=subprocess.DEVNULL, stdout=logf,
+                                      stderr=subprocess.STDOUT, env=env, cwd=str(REPO), start_new_session=True,
+                                      preexec_fn=_die_with_parent)
+        logf.close()  # the child holds its own descriptor
+        child.state, child.started_at, child.alive, child.heartbeat = "running", time.monotonic(), False, None
+        log.info("started %s (pid %d)", child.spec.name, child.proc.pid)
+
+    def _reap(self, child: Child) -> None:
+        """Notice an exit and decide on a restart."""
+        if child.proc is None or child.state != "running":
+            return
+        rc = child.proc.poll()
+        if rc is None:
+            return
+        child.last_rc, child.alive = rc, False
+        wants = child.spec.restart == "always" or (child.spec.restart == "on-failure" and rc != 0)
+        if not wants:
+            child.state = "exited"
+            log.info("%s exited (rc %s)", child.spec.name, rc)
+        elif child.restarts >= child.spec.max_restarts:
+            child.state = "failed"
+            log.error("%s exited (rc %s) and used up its %d restarts", child.spec.name, rc, child.spec.max_restarts)
+        else:
+            up = time.monotonic() - child.started_at
+            level = 0 if up > HEALTHY_AFTER else child.restarts
+            delay = min(BACKOFF_CAP, child.spec.backoff * (2 ** level))
+            child.state, child.next_start = "backoff", time.monotonic() + delay
+            log.warning("%s exited (rc %s); restart in %.1f s", child.spec.name, rc, delay)
+
+    def step(self) -> None:
+        """One supervision pass: reap exits, start due restarts."""
+        for child in self.children:
+            self._reap(child)
+            if child.state == "backoff" and time.monotonic() >= child.next_start and not self.stop_event.is_set():
+                child.restarts += 1
+                self._start(child)
+
+    def shutdown(self) -> None:
+        """Stop nodes in reverse start order: SIGINT each group, SIGKILL what is left in time."""
+        deadline = time.monotonic() + STOP_DEADLINE
+        for child in reversed(self.children):
+            if child.proc is None or child.proc.poll() is not None:
+                continue
+            _signal_group(child.proc, signal.SIGINT)
+            try:
+                child.proc.wait(timeout=max(0.05, min(STOP_GRACE, deadline - time.monotonic())))
+            except subprocess.TimeoutExpired:
+                log.warning("%s did not stop in time; killing its process group", child.spec.name)
+        for child in self.children:
+            if child.proc is not None:
+                _signal_group(child.proc, signal.SIGKILL)  # also any grandchildren left in the group
+                try:
+                    child.proc.wait(timeout=1.0)
+                except subprocess.TimeoutExpired:
+                    pass
+                child.state = "stopped"
+
+    def close(self) -> None:
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        if self.session is not None:
+            self.session.close()
+
+    # -- status
+
+    def snapshot(self) -> list[dict[str, Any]]:
+        now = time.monotonic()
+        rows = []
+        with self._lock:
+            for c in self.children:
+                hb = c.heartbeat
+                fresh = hb is not None and now - c.heartbeat_at < 3.0
+                rejected = sum(v for k, v in hb.counters.items() if k.startswith("rejected.")) if hb else 0
+                rows.append({
+                    "name": c.spec.name, "type": c.spec.type, "pid": c.pid, "process": c.state,
+                    "alive": c.alive, "health": (hb.state if fresh else ("no heartbeat" if c.alive else "down")),
+                    "restarts": c.restarts, "last_rc": c.last_rc,
+                    "uptime": round(now - c.started_at, 1) if c.state == "running" else 0.0,
+                    "rejected": rejected,
+                })
+        return rows
+
+    def _write_status(self, rows: list[dict[str, Any]]) -> None:
+        doc = {"robot": self.spec.robot, "supervisor_pid": os.getpid(),
+               "router": self.spec.router_listen if self.spec.router else [], "nodes": rows}
+        tmp = self.spec.log_dir / "status.json.tmp"
+        tmp.write_text(json.dumps(doc, indent=1))
+        tmp.replace(self.spec.log_dir / "status.json")
+
+    def _render(self, rows: list[dict[str, Any]]) -> str:
+        head = f"StreamPI stack  robot={self.spec.robot}  router={','.join(self.spec.router_listen)}  " \
+               f"logs={self.spec.log_dir}  (Ctrl-C stops)"
+        cols = ("name", "pid", "process", "alive", "health", "restarts", "uptime", "rejected")
+        lines = [head, "  ".join(f"{c:<12}" for c in cols)]
+        for r in rows:
+            lines.append("  ".join(f"{str(r[c]):<12}" for c in cols))
+        return "\n".join(lines)
+
+    # -- main loop
+
+    def run(self) -> int:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: self.stop_event.set())
+        try:
+            self._open()
+            for child in self.children:
+                if self.stop_event.is_set():
+                    break
+                self._start(child)
+            last_print, last_line = 0.0, ""
+            while not self.stop_event.wait(0.1):
+                self.step()
+                if time.monotonic() - last_print >= 1.0:
+                    last_print = time.monotonic()
+                    rows = self.snapshot()
+                    self._write_status(rows)
+                    if self.table:
+                        sys.stdout.write("\x1b[H\x1b[J" + self._render(rows) + "\n")
+                        sys.stdout.flush()
+                    else:
+                        line = " ".join(f"{r['name']}={r['process']}/{r['health']}" for r in rows)
+                        if line != last_line:
+                            print(line, flush=True)
+                            last_line = line
+            log.info("stopping")
+        finally:
+            self.shutdown()
+            self._write_status(self.snapshot())
+            self.close()
+        return 0
+
+
+def _signal_group(proc: subprocess.Popen, sig: int) -> None:
+    try:
+        os.killpg(proc.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="streampi launch", description="launch a stack of nodes from a TOML file")
+    p.add_argument("stack", nargs="?", default=str(REPO / "launch" / "sim.toml"))
+    p.add_argument("--robot", default=None, help="override the stack's robot namespace")
+    p.add_argument("--log-dir", default=None)
+    p.add_argument("--router-listen", action="append", default=None, metavar="ENDPOINT",
+                   help="where the hosted router listens (default from the TOML: tcp/127.0.0.1:7447)")
+    p.add_argument("--router-connect", action="append", default=None, metavar="ENDPOINT",
+                   help="another host's router to link to (multi-machine)")
+    p.add_argument("--only", default=None, help="comma-separated node names to start (default: all)")
+    p.add_argument("--table", action=argparse.BooleanOptionalAction, default=None,
+                   help="live status table (default: when stdout is a terminal)")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s supervisor %(levelname)s %(message)s")
+    try:
+        spec = load(args.stack, robot=args.robot, log_dir=args.log_dir, router_listen=args.router_listen,
+                    router_connect=args.router_connect)
+    except (OSError, ValueError, TypeError, tomllib.TOMLDecodeError) as e:
+        print(f"streampi launch: {e}", file=sys.stderr)
+        return 2
+    if args.only:
+        keep = set(args.only.split(","))
+        spec.nodes = [n for n in spec.nodes if n.name in keep]
+    return Supervisor(spec, table=args.table).run()
