@@ -1,0 +1,80 @@
+"""Executor configuration and the per-arm limit vectors it derives from the PiPER parameter table."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from robot.piper import params
+
+MergeRule = Literal["latest", "linear", "ensemble"]
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    control_hz: float = 200.0  # tick rate the caller drives tick() at
+    # --- merging a new chunk with the plan in use
+    merge: MergeRule = "linear"
+    crossfade_steps: int = 5  # "linear": blend old -> new over k chunk steps
+    ensemble_m: float = 0.01  # "ensemble": ACT weight exp(-m * i), i = 0 for the oldest chunk
+    ensemble_chunks: int = 8  # "ensemble": at most this many recent chunks are averaged
+    # --- timing
+    lookahead: float = 0.0  # [s] track the plan this far ahead of `now` (servo lag compensation)
+    blend: float = 0.04  # [s] each tick plans to reach the plan state this far ahead (see otg.py)
+    max_step: float = 2.0 / 200.0  # [s] the trajectory never advances more than this per tick
+    watchdog_timeout: float = 0.5  # [s] no accepted chunk for this long -> brake to a hold
+    max_future: float = 0.5  # [s] chunks stamped further ahead of `now` are refused (clock mismatch)
+    min_dt: float = 1e-3  # [s] accepted range of chunk.dt
+    max_dt: float = 1.0
+    max_horizon: int = 1000
+    # --- limits
+    position_margin: float = 0.01  # [rad] joint targets are kept this far inside the limits
+    range_tolerance: float = 0.05  # [rad] joint values further outside the limits refuse the chunk
+    gripper_tolerance: float = 0.01  # [m] the same for the gripper opening
+    limit_scale: float = 1.0  # scales the velocity / acceleration / jerk limits (<= 1 is safer)
+    max_tracking_error: float | None = None  # [rad or m] measured vs commanded; exceeded -> e-stop
+    # --- collisions and Cartesian chunks (robot.kinematics)
+    check_collisions: bool = True
+    collision_stride: int = 1  # check every n-th knot of a chunk
+    cartesian: bool = False  # chunks hold per arm [x, y, z, rx, ry, rz, gripper] (rotation vector)
+
+    def __post_init__(self) -> None:
+        if self.merge not in ("latest", "linear", "ensemble"):
+            raise ValueError(f"merge must be latest, linear or ensemble, got {self.merge!r}")
+        if min(self.control_hz, self.max_step, self.watchdog_timeout, self.blend) <= 0:
+            raise ValueError("control_hz, max_step, watchdog_timeout and blend must be positive")
+        if self.crossfade_steps < 1 or self.ensemble_chunks < 1 or self.collision_stride < 1:
+            raise ValueError("crossfade_steps, ensemble_chunks and collision_stride must be >= 1")
+        if not 0.0 < self.limit_scale <= 1.0:
+            raise ValueError("limit_scale must be in (0, 1]")
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.control_hz
+
+
+@dataclass(frozen=True)
+class ArmLimits:
+    """(7,) per-DoF limits of one arm: 6 joints [rad, rad/s, ...] then the gripper [m, m/s, ...]."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+    @classmethod
+    def piper(cls, scale: float = 1.0) -> "ArmLimits":
+        return cls(
+            lower=params.arm_lower(),
+            upper=params.arm_upper(),
+            velocity=scale * np.append(params.JOINT_MAX_VELOCITY, params.GRIPPER_MAX_VELOCITY),
+            acceleration=scale * np.append(params.JOINT_MAX_ACCELERATION, params.GRIPPER_MAX_ACCELERATION),
+            jerk=scale * np.append(params.JOINT_MAX_JERK, params.GRIPPER_MAX_JERK),
+        )
+
+    def target_box(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """Limits shrunk by ``margin`` on the joints (the gripper may use its full range)."""
+        m = np.append(np.full(6, margin), 0.0)
+        return self.lower + m, self.upper - m
