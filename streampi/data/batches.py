@@ -1,0 +1,117 @@
+"""Turning sampled indices into the training batch of ``streampi/model/batch.py``.
+
+Per-frame prompt tokens and normalized actions are computed once for the whole dataset (they do
+not depend on the sample), so building a batch is gathers plus image scaling.
+"""
+from __future__ import annotations
+
+import operator
+import re
+
+import numpy as np
+import torch
+
+from streampi.data.framecache import FrameCache
+from streampi.data.lerobot import LeRobotDataset
+from streampi.data.sampler import SampleIndices
+from streampi.types import CAMERAS
+
+_OPS = {"<=": operator.le, ">=": operator.ge, "==": operator.eq, "!=": operator.ne, "<": operator.lt, ">": operator.gt}
+
+
+def select_episodes(ds: LeRobotDataset, where: str | None) -> np.ndarray:
+    """Episode indices whose recorded metadata satisfies ``where`` (e.g. ``"swaps<=1"``); all if None."""
+    if not where:
+        return np.arange(ds.num_episodes)
+    m = re.fullmatch(r"\s*(\w+)\s*(<=|>=|==|!=|<|>)\s*(\S+)\s*", where)
+    if not m:
+        raise ValueError(f"cannot parse episode filter {where!r}; expected e.g. 'swaps<=1'")
+    key, op, value = m.groups()
+    col = f"extra/{key}"
+    if col not in ds.episodes[0]:
+        known = sorted(k[6:] for k in ds.episodes[0] if k.startswith("extra/"))
+        raise ValueError(f"episodes have no recorded {key!r}; they have {known}")
+    target = type(ds.episodes[0][col])(value) if not isinstance(ds.episodes[0][col], bool) else value.lower() == "true"
+    chosen = [i for i, e in enumerate(ds.episodes) if _OPS[op](e[col], target)]
+    if not chosen:
+        raise ValueError(f"no episode satisfies {where!r}")
+    return np.asarray(chosen, np.int64)
+
+
+def images_to_model(images: np.ndarray, size: int) -> torch.Tensor:
+    """(..., H, W, 3) uint8 -> (..., 3, S, S) float32 in [-1, 1] (resized if H != S)."""
+    x = torch.from_numpy(np.ascontiguousarray(images)).movedim(-1, -3).float().div_(127.5).sub_(1.0)
+    if x.shape[-1] != size or x.shape[-2] != size:
+        lead = x.shape[:-3]
+        x = torch.nn.functional.interpolate(x.reshape(-1, *x.shape[-3:]), size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+        x = x.reshape(*lead, 3, size, size)
+    return x
+
+
+def norm_stats_from_dataset(ds: LeRobotDataset) -> dict:
+    """The model's normalization stats (``streampi.model.normalize``) from the dataset's stats.json."""
+    pick = ("q01", "q99", "mean", "std")
+    return {
+        "state": {k: ds.stats["observation.state"][k] for k in pick},
+        "actions": {k: ds.stats["action"][k] for k in pick},
+    }
+
+
+class BatchBuilder:
+    """Builds batches for one dataset and one model config."""
+
+    def __init__(self, ds: LeRobotDataset, cache: FrameCache, config, norm_stats: dict | None = None):
+        self.ds, self.cache, self.config = ds, cache, config
+        self.cameras = CAMERAS[: config.num_views]
+        missing = [c for c in self.cameras if c not in cache.cameras]
+        if missing:
+            raise ValueError(f"frame cache lacks cameras {missing}")
+        self.set_norm_stats(norm_stats if norm_stats is not None else norm_stats_from_dataset(ds))
+
+    def set_norm_stats(self, norm_stats: dict) -> None:
+        from streampi.model.normalize import normalize
+        from streampi.model.prompt import PromptBuilder
+
+        self.norm_stats = norm_stats
+        prompts = PromptBuilder(self.config)
+        c = self.config
+        # (N, L) tokens of every frame: its episode's instruction + its discretized state
+        tokens = np.zeros((self.ds.num_frames, c.max_prompt_len), np.int64)
+        valid = np.zeros((self.ds.num_frames, c.max_prompt_len), bool)
+        state = normalize(self.ds.state, norm_stats["state"])
+        for ep in range(self.ds.num_episodes):
+            a, b = self.ds.bounds[ep]
+            task = self.ds.task(ep)
+            for i in range(a, b):
+                tokens[i], valid[i] = prompts(task, state[i])
+        self.tokens, self.token_valid = torch.from_numpy(tokens), torch.from_numpy(valid)
+        actions = normalize(self.ds.action, norm_stats["actions"])  # (N, 14)
+        padded = np.zeros((self.ds.num_frames, c.action_dim), np.float32)
+        padded[:, : actions.shape[1]] = actions
+        self.actions = torch.from_numpy(padded)
+
+    def build(self, idx: SampleIndices, rng: np.random.Generator, rows: slice = slice(None), device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+        """The batch for ``idx[rows]``; noise and time are drawn for the whole of ``idx`` from ``rng``
+        first, so any split of the rows sees the same draws as the unsplit batch."""
+        from streampi.model.flow import sample_time
+
+        c = self.config
+        n = idx.frames.shape[0]
+        g = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
+        noise = torch.randn(n, c.action_horizon, c.action_dim, generator=g)[rows]
+        time = sample_time(n, g)[rows]
+        frames = idx.frames[rows]  # (B, T)
+        imgs = self.cache.gather(frames, self.cameras)  # (B, T, V, H, W, 3) uint8
+        f = torch.from_numpy(frames)
+        batch = {
+            "images": images_to_model(imgs, c.vision.image_size),
+            "image_valid": torch.ones(*frames.shape, len(self.cameras), dtype=torch.bool),
+            "unit_valid": torch.from_numpy(idx.unit_valid[rows].copy()),
+            "tokens": self.tokens[f],
+            "token_valid": self.token_valid[f],
+            "actions": self.actions[torch.from_numpy(idx.actions[rows])],
+            "action_valid": torch.from_numpy(idx.action_valid[rows].copy()),
+            "noise": noise,
+            "time": time,
+        }
+        return {k: v.to(device) for k, v in batch.items()}

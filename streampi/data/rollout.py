@@ -1,0 +1,95 @@
+"""One lockstep episode: simulator + a chunk source (scripted expert or policy) + the executor.
+
+The same loop records demonstrations (``streampi record``) and evaluates policies
+(``streampi eval``), so a policy sees at test time exactly the dynamics its data came from:
+every ``δ`` frames the chunk source gets the newest observation and returns an ``ActionChunk``;
+between frames the ``ChunkExecutor`` is ticked at its control rate and its commands drive the
+physics. With ``executor=False`` the chunk's targets go straight to ``env.step`` instead.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from streampi.types import CONTROL_HZ, ActionChunk, Observation
+
+ChunkSource = Callable[[Observation], ActionChunk]
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    max_frames: int = 300
+    interval: int = 5  # δ: frames between chunk requests
+    jitter: tuple[int, int] | None = None  # draw δ ~ U{lo..hi} per request instead (test-time jitter)
+    executor: bool = True
+    control_hz: float = 200.0
+    stop_on_success: bool = True
+    extra_frames: int = 0  # frames kept after success (lets a recorded demo show the outcome)
+
+
+@dataclass
+class RolloutResult:
+    success: bool
+    frames: int
+    images: dict[str, list[np.ndarray]] = field(default_factory=dict)  # camera -> frames (if recorded)
+    states: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    chunk_times: list[float] = field(default_factory=list)  # seconds per chunk request
+    rejected: int = 0
+
+
+def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Generator | None = None, record: bool = False) -> RolloutResult:
+    """Run one episode from ``env.reset()``. ``record`` keeps every frame's images/state/label."""
+    import time
+
+    rng = rng or np.random.default_rng(0)
+    obs = env.reset()
+    sim = env.sim
+    executor = None
+    if cfg.executor:
+        from robot.executor import ChunkExecutor
+        from robot.executor.config import ExecutorConfig
+
+        executor = ChunkExecutor(ExecutorConfig(control_hz=cfg.control_hz))
+        executor.tick(sim.time, sim.joint_state())
+    result = RolloutResult(success=False, frames=0)
+    if record:
+        result.images = {cam: [] for cam in obs.images}
+    t0 = sim.time
+    chunk: ActionChunk | None = None
+    chunk_start = 0
+    next_request = 0
+    success_at: int | None = None
+    for f in range(cfg.max_frames):
+        if f >= next_request:
+            t = time.perf_counter()
+            chunk = source(obs)
+            result.chunk_times.append(time.perf_counter() - t)
+            chunk_start = f
+            if executor is not None and not executor.submit(chunk, now=sim.time):
+                result.rejected += 1
+            step = cfg.interval if cfg.jitter is None else int(rng.integers(cfg.jitter[0], cfg.jitter[1] + 1))
+            next_request = f + step
+        label = chunk.actions[min(f - chunk_start, chunk.horizon - 1)]
+        if record:
+            for cam, img in obs.images.items():
+                result.images[cam].append(img)
+            result.states.append(np.asarray(obs.state, np.float32))
+            result.actions.append(np.asarray(label, np.float32))
+        if executor is None:
+            obs = env.step(label)
+        else:
+            frame_end = t0 + (f + 1) / CONTROL_HZ
+            while sim.time < frame_end - 1e-9:
+                sim.set_command(executor.tick(sim.time, sim.joint_state()))
+                sim.advance(1.0 / cfg.control_hz)
+            obs = env.observation()
+        result.frames = f + 1
+        if success_at is None and env.success():
+            success_at = f
+            result.success = True
+        if cfg.stop_on_success and success_at is not None and f - success_at >= cfg.extra_frames:
+            break
+    return result

@@ -1,0 +1,90 @@
+"""Training: LR schedule, resume, init, and 2-process gloo DDP == one process."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from streampi.data.lerobot import LeRobotWriter
+from streampi.train import TrainConfig, lr_at, main
+from test_data_lerobot import SIZE, synthetic_episode
+
+ROOT = Path(__file__).resolve().parents[1]
+# A model small enough for a few CPU steps in a test (the same code path as the tiny preset).
+MICRO = ",".join(
+    f"{k}={v}"
+    for k, v in {
+        "vision__image_size": 32, "vision__patch_size": 16, "vision__pool": 1, "vision__width": 32, "vision__depth": 1,
+        "vision__mlp_dim": 64, "vision__heads": 2, "backbone__width": 32, "backbone__depth": 2, "backbone__mlp_dim": 64,
+        "backbone__heads": 2, "backbone__head_dim": 16, "expert__width": 32, "expert__depth": 2, "expert__mlp_dim": 64,
+        "expert__heads": 2, "expert__head_dim": 16, "action_horizon": 8,
+    }.items()
+)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("train") / "ds"
+    w = LeRobotWriter(root, image_shape=SIZE)
+    for i in range(3):
+        w.add_episode(synthetic_episode(12 + 3 * i, i))  # short: many samples get padded actions
+    return root
+
+
+def _args(dataset: Path, out: Path, steps: int, *extra: str) -> list[str]:
+    return ["--dataset", str(dataset), "--out", str(out), "--steps", str(steps), "--batch-size", "4", "--frames", "3",
+            "--warmup", "1", "--log-every", "1", "--threads", "1", "--overrides", MICRO, "--no-progress", *extra]
+
+
+def test_lr_schedule():
+    cfg = TrainConfig(dataset="x", out="y", lr=1e-3, warmup=10, steps=110, min_lr_ratio=0.1)
+    assert lr_at(0, cfg) == pytest.approx(1e-4)
+    assert lr_at(9, cfg) == pytest.approx(1e-3)
+    assert lr_at(60, cfg) == pytest.approx(0.55e-3)
+    assert lr_at(110, cfg) == pytest.approx(1e-4)
+
+
+def test_train_resume_and_init(dataset, tmp_path):
+    assert main(_args(dataset, tmp_path / "a", 4)) == 0
+    log = [json.loads(l) for l in (tmp_path / "a/train_log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log] == [1, 2, 3, 4] and all(np.isfinite(r["loss"]) for r in log)
+    for f in ("model.safetensors", "config.json", "norm_stats.json", "train_state.pt"):
+        assert (tmp_path / "a/final" / f).exists()
+
+    # 2 steps, then resume to 4: same weights as 4 straight steps
+    main(_args(dataset, tmp_path / "b", 2))
+    main(_args(dataset, tmp_path / "b", 4, "--resume"))
+    a, b = load_file(tmp_path / "a/final/model.safetensors"), load_file(tmp_path / "b/final/model.safetensors")
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6)
+
+    # init from a (single-frame) checkpoint starts from its weights
+    main(_args(dataset, tmp_path / "c", 1, "--init", str(tmp_path / "a/final"), "--frames", "1", "--lr", "0"))
+    c = load_file(tmp_path / "c/final/model.safetensors")
+    for k in a:
+        torch.testing.assert_close(a[k], c[k], rtol=0, atol=0)
+
+
+def test_ddp_two_processes_equal_one(dataset, tmp_path):
+    main(_args(dataset, tmp_path / "single", 3))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m", "streampi.train",
+           *_args(dataset, tmp_path / "ddp", 3)]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cfg = json.loads((tmp_path / "ddp/final/config.json").read_text())
+    assert cfg["extra"]["train"]["world_size"] == 2
+    one, two = load_file(tmp_path / "single/final/model.safetensors"), load_file(tmp_path / "ddp/final/model.safetensors")
+    assert one.keys() == two.keys()
+    for k in one:
+        torch.testing.assert_close(one[k], two[k], rtol=1e-4, atol=1e-5)
+    l1 = [json.loads(l)["loss"] for l in (tmp_path / "single/train_log.jsonl").read_text().splitlines()]
+    l2 = [json.loads(l)["loss"] for l in (tmp_path / "ddp/train_log.jsonl").read_text().splitlines()]
+    np.testing.assert_allclose(l1, l2, rtol=1e-4)
