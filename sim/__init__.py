@@ -1,0 +1,24 @@
+"""Simulated PiPER two-arm rig (MuJoCo) and its tasks.
+
+``sim.make(name, seed=..., image_size=96, **options)`` builds a task environment
+(``sim.tasks.base.TaskEnv``); ``sim.TASKS`` lists the task names. The low-level simulator is
+``sim.scene.TwoArmSim`` (``env.sim``).
+"""
+from __future__ import annotations
+
+import importlib
+
+TASKS: tuple[str, ...] = ("shell_game", "rolling_bottle", "cup_sleeve", "pen_bottle")
+_CLASSES = {"shell_game": "ShellGame", "rolling_bottle": "RollingBottle", "cup_sleeve": "CupSleeve",
+            "pen_bottle": "PenBottle"}
+
+
+def task_class(name: str):
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; tasks: {', '.join(TASKS)}")
+    return getattr(importlib.import_module(f"sim.tasks.{name}"), _CLASSES[name])
+
+
+def make(name: str, seed: int = 0, image_size: int = 96, **options):
+    """A ready-to-``reset()`` environment of task ``name``; ``options`` go to the task (e.g. ``level``)."""
+    return task_class(name)(seed=seed, image_size=image_size, **options)

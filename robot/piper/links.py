@@ -67,7 +67,7 @@ def dh_origin(i: int) -> np.ndarray:
 
 
 # Gripper geometry in the flange frame (z along the fingers, fingers slide along +-y).
-PALM_LENGTH = 0.085  # flange -> finger roots [m]
+PALM_LENGTH = 0.07  # flange -> finger roots [m]; long fingers leave room above a grasped object
 PALM_HALF = (0.032, 0.048, PALM_LENGTH / 2)
 FINGER_HALF = (0.012, 0.006, (P.FINGER_REACH - PALM_LENGTH) / 2)  # x width, y thickness, z length
 GRASP_DEPTH = 0.022  # grasp point: this far back from the fingertips, mid-pad [m]

@@ -41,11 +41,11 @@ def _body_open(name: str, t: np.ndarray) -> str:
 
 def _wrist_camera(prefix: str, camera: str) -> str:
     """A camera on the palm, looking along the fingers (the flange z axis), tilted to see the tips."""
-    view = np.array([0.32, 0.0, 1.0])
+    view = np.array([0.12, 0.0, 1.0])
     view /= np.linalg.norm(view)
     x_cam = np.array([0.0, 1.0, 0.0])
     y_cam = np.cross(-view, x_cam)  # MuJoCo cameras look along -z
-    return f'<camera name="{camera}" pos="-0.055 0 0.045" xyaxes="{_v(x_cam)} {_v(y_cam)}" fovy="80"/>'
+    return f'<camera name="{camera}" pos="-0.055 0 0.045" xyaxes="{_v(x_cam)} {_v(y_cam)}" fovy="85"/>'
 
 
 def arm_body(prefix: str, base: np.ndarray, camera: str | None = None) -> str:

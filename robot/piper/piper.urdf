@@ -50,19 +50,19 @@
     <collision><origin xyz="0 -0.091 5.57214294e-18" rpy="0 -0 0"/><geometry><sphere radius="0.03"/></geometry></collision>
   </link>
   <link name="link6">
-    <inertial><origin xyz="0 0 0.0425" rpy="0 0 0"/><mass value="1.147"/><inertia ixx="0.0010323" ixy="0" ixz="0" iyy="0.0010323" iyz="0" izz="0.0010323"/></inertial>
-    <visual><origin xyz="0 0 0.0425" rpy="0 -0 0"/><geometry><box size="0.064 0.096 0.085"/></geometry><material name="c025_026_028_1"><color rgba="0.25 0.26 0.28 1"/></material></visual>
-    <collision><origin xyz="0 0 0.0425" rpy="0 -0 0"/><geometry><box size="0.064 0.096 0.085"/></geometry></collision>
+    <inertial><origin xyz="0 0 0.035" rpy="0 0 0"/><mass value="1.147"/><inertia ixx="0.0010323" ixy="0" ixz="0" iyy="0.0010323" iyz="0" izz="0.0010323"/></inertial>
+    <visual><origin xyz="0 0 0.035" rpy="0 -0 0"/><geometry><box size="0.064 0.096 0.07"/></geometry><material name="c025_026_028_1"><color rgba="0.25 0.26 0.28 1"/></material></visual>
+    <collision><origin xyz="0 0 0.035" rpy="0 -0 0"/><geometry><box size="0.064 0.096 0.07"/></geometry></collision>
   </link>
   <link name="finger1">
-    <inertial><origin xyz="0 0.006 0.11" rpy="0 0 0"/><mass value="0.0265"/><inertia ixx="2.385e-05" ixy="0" ixz="0" iyy="2.385e-05" iyz="0" izz="2.385e-05"/></inertial>
-    <visual><origin xyz="0 0.006 0.11" rpy="0 -0 0"/><geometry><box size="0.024 0.012 0.05"/></geometry><material name="c015_015_017_1"><color rgba="0.15 0.15 0.17 1"/></material></visual>
-    <collision><origin xyz="0 0.006 0.11" rpy="0 -0 0"/><geometry><box size="0.024 0.012 0.05"/></geometry></collision>
+    <inertial><origin xyz="0 0.006 0.1025" rpy="0 0 0"/><mass value="0.0265"/><inertia ixx="2.385e-05" ixy="0" ixz="0" iyy="2.385e-05" iyz="0" izz="2.385e-05"/></inertial>
+    <visual><origin xyz="0 0.006 0.1025" rpy="0 -0 0"/><geometry><box size="0.024 0.012 0.065"/></geometry><material name="c015_015_017_1"><color rgba="0.15 0.15 0.17 1"/></material></visual>
+    <collision><origin xyz="0 0.006 0.1025" rpy="0 -0 0"/><geometry><box size="0.024 0.012 0.065"/></geometry></collision>
   </link>
   <link name="finger2">
-    <inertial><origin xyz="0 -0.006 0.11" rpy="0 0 0"/><mass value="0.0265"/><inertia ixx="2.385e-05" ixy="0" ixz="0" iyy="2.385e-05" iyz="0" izz="2.385e-05"/></inertial>
-    <visual><origin xyz="0 -0.006 0.11" rpy="0 -0 0"/><geometry><box size="0.024 0.012 0.05"/></geometry><material name="c015_015_017_1"><color rgba="0.15 0.15 0.17 1"/></material></visual>
-    <collision><origin xyz="0 -0.006 0.11" rpy="0 -0 0"/><geometry><box size="0.024 0.012 0.05"/></geometry></collision>
+    <inertial><origin xyz="0 -0.006 0.1025" rpy="0 0 0"/><mass value="0.0265"/><inertia ixx="2.385e-05" ixy="0" ixz="0" iyy="2.385e-05" iyz="0" izz="2.385e-05"/></inertial>
+    <visual><origin xyz="0 -0.006 0.1025" rpy="0 -0 0"/><geometry><box size="0.024 0.012 0.065"/></geometry><material name="c015_015_017_1"><color rgba="0.15 0.15 0.17 1"/></material></visual>
+    <collision><origin xyz="0 -0.006 0.1025" rpy="0 -0 0"/><geometry><box size="0.024 0.012 0.065"/></geometry></collision>
   </link>
   <joint name="joint1" type="revolute"><parent link="base_link"/><child link="link1"/><origin xyz="0 0 0.123" rpy="0 -0 0"/><axis xyz="0 0 1"/><limit lower="-2.6179" upper="2.6179" effort="100" velocity="3"/></joint>
   <joint name="joint2" type="revolute"><parent link="link1"/><child link="link2"/><origin xyz="0 0 0" rpy="1.57079633 -0.135786616 -3.14159265"/><axis xyz="0 0 1"/><limit lower="0" upper="3.14" effort="100" velocity="3"/></joint>

@@ -1,0 +1,169 @@
+"""Scripted-expert building blocks: Cartesian poses through IK, and joint-space keyframe plans.
+
+An expert turns privileged world state into joint targets: ``act(privileged, horizon)`` returns
+(H, 14) targets at 30 Hz, the k-th meant to be reached by ``time + (k + 1) / 30`` (each is held for
+one control period by ``TaskEnv.step``). Experts keep a plan (``Keyframes``) that they build once
+the information they may use is available, so a chunk requested early never carries later
+knowledge.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robot.kinematics import TwoArmKinematics
+from robot.piper import params
+from streampi.types import ARMS, CONTROL_HZ, STATE_DIM, arm_slice
+
+DT = 1.0 / CONTROL_HZ
+OPEN = params.GRIPPER_RANGE[1]
+CLOSED = params.GRIPPER_RANGE[0]
+DOWN = np.array([0.0, 0.0, -1.0])
+# Top grasps lean 20 degrees forward: the PiPER wrist (j5 within +-1.22 rad) cannot point straight
+# down above ~8 cm at 30 cm reach, but can at this tilt up to ~18 cm.
+GRASP_TILT = math.radians(20)
+GRASP_AXIS = np.array([math.sin(GRASP_TILT), 0.0, -math.cos(GRASP_TILT)])
+READY_TILT = math.radians(50)  # ready pose: gripper pitched 50 degrees below horizontal
+READY_GRASP_POINT = (0.13, 0.17)  # (x forward of the base, z) of the grasp point at the ready pose [m]
+_IK_SEED = np.array([0.0, 1.2, -1.0, 0.0, 1.0, 0.0])
+
+
+@functools.lru_cache(maxsize=1)
+def kinematics() -> TwoArmKinematics:
+    return TwoArmKinematics()
+
+
+def pose(pos, z_axis=GRASP_AXIS, yaw: float | None = None) -> np.ndarray:
+    """(4, 4) target for the grasp frame at ``pos``; with ``yaw`` the fingers' closing axis (y) is
+    horizontal at angle ``yaw``; without it only the z axis is prescribed."""
+    t = np.eye(4)
+    t[:3, 3] = pos
+    z = np.asarray(z_axis, float) / np.linalg.norm(z_axis)
+    y = np.array([math.cos(yaw or 0.0), math.sin(yaw or 0.0), 0.0])
+    y -= (y @ z) * z
+    y /= np.linalg.norm(y)
+    t[:3, :3] = np.column_stack([np.cross(y, z), y, z])
+    return t
+
+
+def solve(arm: str, target: np.ndarray, seed: np.ndarray, free_yaw: bool = True) -> np.ndarray:
+    """(6,) joints putting ``arm``'s grasp frame at ``target``; raises if IK does not converge."""
+    kin = kinematics()
+    if free_yaw:
+        res = kin.ik(arm, target, seed, axis=target[:3, 2])
+    else:
+        res = kin.ik(arm, target, seed)
+    if not res.success:
+        raise RuntimeError(f"IK failed for {arm} at {np.round(target[:3, 3], 3)}: "
+                           f"{res.pos_error * 1000:.1f} mm, {math.degrees(res.rot_error):.1f} deg")
+    return res.q
+
+
+@functools.lru_cache(maxsize=1)
+def ready_q14() -> np.ndarray:
+    """(14,) the tasks' start pose: both grippers open, above the near table, tilted forward."""
+    kin = kinematics()
+    q = np.zeros(STATE_DIM)
+    z = [math.cos(READY_TILT), 0.0, -math.sin(READY_TILT)]
+    for arm in ARMS:
+        base = kin.mounts[arm][:3, 3]
+        target = pose(base + [READY_GRASP_POINT[0], 0.0, READY_GRASP_POINT[1]], z_axis=z)
+        q[arm_slice(arm)] = [*solve(arm, target, _IK_SEED), OPEN]
+    q.setflags(write=False)
+    return q
+
+
+def _smooth(s: np.ndarray) -> np.ndarray:
+    """Minimum-jerk time scaling on [0, 1]."""
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * s * (10 - 15 * s + 6 * s * s)
+
+
+@dataclass
+class Keyframes:
+    """A joint-space plan: (time [s], q14) pairs, smooth between, held after the last one."""
+
+    times: list[float] = field(default_factory=list)
+    qs: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, t: float, q14: np.ndarray) -> "Keyframes":
+        if self.times and t < self.times[-1]:
+            raise ValueError("keyframes must be added in time order")
+        self.times.append(float(t))
+        self.qs.append(np.asarray(q14, float).copy())
+        return self
+
+    def then(self, duration: float, q14: np.ndarray) -> "Keyframes":
+        """Move to ``q14`` over ``duration`` seconds after the last keyframe."""
+        return self.add(self.times[-1] + duration, q14)
+
+    @property
+    def end(self) -> float:
+        return self.times[-1]
+
+    def last(self) -> np.ndarray:
+        return self.qs[-1].copy()
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        """(len(times), 14) targets."""
+        ts = np.asarray(self.times)
+        qs = np.stack(self.qs)
+        out = np.empty((len(times), qs.shape[1]))
+        for i, t in enumerate(times):
+            k = int(np.searchsorted(ts, t, side="right"))
+            if k == 0:
+                out[i] = qs[0]
+            elif k == len(ts):
+                out[i] = qs[-1]
+            else:
+                s = _smooth(np.array((t - ts[k - 1]) / max(ts[k] - ts[k - 1], 1e-9)))
+                out[i] = qs[k - 1] + s * (qs[k] - qs[k - 1])
+        return out
+
+
+def with_arm(q14: np.ndarray, arm: str, q6: np.ndarray | None = None, gripper: float | None = None) -> np.ndarray:
+    """Copy of ``q14`` with ``arm``'s joints and/or gripper replaced."""
+    q = np.array(q14, float)
+    sl = arm_slice(arm)
+    if q6 is not None:
+        q[sl.start: sl.start + 6] = q6
+    if gripper is not None:
+        q[sl.stop - 1] = gripper
+    return q
+
+
+def arm_for(y: float) -> str:
+    """The arm that serves a point at lateral position ``y`` (left arm for the left part of the table)."""
+    return "left" if y > 0.03 else "right"
+
+
+class Expert:
+    """Base scripted expert: holds ``ready_q14()`` until a subclass builds a plan."""
+
+    task = "base"
+
+    def __init__(self) -> None:
+        self.plan: Keyframes | None = None
+        self._last_time = -math.inf
+
+    def reset(self) -> None:
+        self.plan = None
+        self._last_time = -math.inf
+
+    def update(self, priv: dict) -> None:
+        """Build or extend ``self.plan`` from what ``priv`` allows the expert to know now."""
+
+    def act(self, privileged: dict, horizon: int) -> np.ndarray:
+        """(horizon, 14) float32 joint targets at 30 Hz from the privileged state."""
+        t = float(privileged["time"])
+        if t < self._last_time - 1e-9:  # time went backwards: a new episode
+            self.reset()
+        self._last_time = t
+        self.update(privileged)
+        times = t + DT * np.arange(1, horizon + 1)
+        if self.plan is None:
+            return np.tile(np.asarray(privileged.get("hold", ready_q14()), np.float32), (horizon, 1))
+        return self.plan.sample(times).astype(np.float32)

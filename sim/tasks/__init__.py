@@ -1,0 +1,1 @@
+"""One module per task; see sim/__init__.py for the registry."""
