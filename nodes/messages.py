@@ -387,16 +387,21 @@ class Status(Message):
 
 @dataclass(frozen=True)
 class Instruction(Message):
+    """``source`` "sim": the task's own instruction (republished); anything else is an operator's,
+    which the policy prefers until an operator sends an empty text."""
+
     KIND: ClassVar[str] = "instruction"
     text: str
     timestamp: float = 0.0
+    source: str = ""
 
     def _body(self) -> dict:
-        return {"text": self.text, "timestamp": self.timestamp}
+        return {"text": self.text, "timestamp": self.timestamp, "source": self.source}
 
     @classmethod
     def _from_body(cls, b: dict) -> "Instruction":
-        return cls(_str(b, "text", 1024), _num(b, "timestamp"))
+        source = _str(b, "source", 64) if "source" in b else ""
+        return cls(_str(b, "text", 1024), _num(b, "timestamp"), source)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,312 @@
+"""Policy node: the latest frame per camera + the latest arm states -> ``StreamPolicy.step`` every
+δ camera frames -> action chunk and cache status.
+
+    streampi node policy --policy checkpoints/shell_game --frames 5 --cache sliding --delta 3-7
+    streampi node policy --policy expert:shell_game      # scripted expert, labelled as such
+    streampi node policy --policy auto                   # a shipped checkpoint if any, else the expert
+
+δ is fixed (``--delta 5``) or drawn from U{a..b} after every step (``--delta 3-7``, as the paper
+deploys). A step is skipped, counted and reported when a camera's newest frame arrived more than
+``--stale`` seconds ago. Expert mode runs ``sim`` experts on the privileged world state the sim
+node publishes with every frame; its chunks and cache status carry ``expert:<task>`` so a demo is
+never mistaken for the learned policy.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from nodes import messages as M
+from nodes.node import Manifest, Node, Port, add_args, now, setup_logging
+from streampi.types import ARMS, CAMERAS, CONTROL_HZ, STATE_DIM, ActionChunk, Observation, arm_slice
+
+MANIFEST = Manifest(
+    node="policy",
+    doc="StreamPolicy (or a scripted expert) every δ frames: cameras + states in, action chunks out",
+    reads=(
+        Port("image", "latest frame per camera (model mode); the --clock-camera paces the steps"),
+        Port("arm_state", "latest joints of both arms: the state in the prompt"),
+        Port("world", "privileged world state (expert mode only); paces expert steps"),
+        Port("instruction", "language instruction: the task's (source sim) or an operator's override"),
+        Port("cache_reset", "flush the KV cache (new episode, operator button)"),
+    ),
+    writes=(
+        Port("chunk", "the action chunk of each step, stamped with its observation's capture time"),
+        Port("cache_status", "which frames the KV cache holds, after each step and at 2 Hz"),
+    ),
+)
+REPO = Path(__file__).resolve().parents[1]
+# Where `--policy auto` looks for a trained checkpoint (a directory with model.safetensors).
+CHECKPOINT_CANDIDATES = ("checkpoints/shell_game", "checkpoints/default")
+
+
+def find_checkpoint() -> Path | None:
+    env = os.environ.get("STREAMPI_CHECKPOINT")
+    for c in ([env] if env else []) + [str(REPO / c) for c in CHECKPOINT_CANDIDATES]:
+        if c and (Path(c) / "model.safetensors").is_file():
+            return Path(c)
+    return None
+
+
+def parse_delta(text: str) -> tuple[int, int]:
+    lo, _, hi = str(text).partition("-")
+    a, b = int(lo), int(hi or lo)
+    if not 1 <= a <= b:
+        raise argparse.ArgumentTypeError(f"--delta must be N or A-B with 1 <= A <= B, got {text!r}")
+    return a, b
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    p = add_args(argparse.ArgumentParser(prog="streampi node policy", description=MANIFEST.doc))
+    p.add_argument("--policy", default="auto", help="checkpoint dir, expert:<task>, or auto")
+    p.add_argument("--task", default="shell_game", help="expert task for --policy auto without a checkpoint")
+    p.add_argument("--frames", type=int, default=5, help="T: units in the KV cache")
+    p.add_argument("--cache", choices=("tumbling", "sliding"), default="tumbling")
+    p.add_argument("--mode", choices=("stream", "recompute"), default="stream")
+    p.add_argument("--delta", type=parse_delta, default=(5, 5), help="step every N frames, or A-B (uniform)")
+    p.add_argument("--stale", type=float, default=0.5, help="skip a step if a camera is older than this [s]")
+    p.add_argument("--clock-camera", choices=CAMERAS, default="front")
+    p.add_argument("--horizon", type=int, default=50, help="expert chunk length (model: its own)")
+    p.add_argument("--instruction", default="", help="instruction until one arrives on the key")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave torch's default)")
+    p.add_argument("--seed", type=int, default=0)
+    return p.parse_args(argv)
+
+
+class Runner:
+    """What the node steps: ``step(obs, world) -> ActionChunk``, ``reset()``, ``cache_status()``."""
+
+    label = "policy"
+    needs_images = True
+
+    def step(self, obs: Observation | None, world: M.WorldState | None) -> ActionChunk:
+        raise NotImplementedError
+
+    def reset(self) -> None: ...
+
+    def cache_status(self) -> dict:
+        raise NotImplementedError
+
+
+class ModelRunner(Runner):
+    def __init__(self, path: Path, args: argparse.Namespace) -> None:
+        from streampi.policy import StreamPolicy
+
+        self.policy = StreamPolicy.from_checkpoint(path, device=args.device, frames=args.frames, cache=args.cache,
+                                                   mode=args.mode, seed=args.seed)
+        self.label = f"policy:{path.name}"
+
+    def step(self, obs, world):
+        return self.policy.step(obs)
+
+    def reset(self):
+        self.policy.reset()
+
+    def cache_status(self):
+        return self.policy.cache_status()
+
+
+class ExpertRunner(Runner):
+    """A scripted expert driven by the sim's privileged state (demos before a checkpoint exists)."""
+
+    needs_images = False
+
+    def __init__(self, task: str, horizon: int) -> None:
+        self.horizon = horizon
+        self._build(task)
+
+    def _build(self, task: str) -> None:
+        import sim
+
+        env = sim.make(task)  # only to get the task's expert; its simulator is not stepped
+        self.expert, self.task = env.expert(), task
+        env.close()
+        self.label = f"expert:{task}"
+        self.steps = 0
+
+    def step(self, obs, world):
+        if world.task != self.task:  # the sim switched task
+            self._build(world.task)
+        actions = self.expert.act(world.data, self.horizon)  # first action is for world time + 1/30 s
+        self.steps += 1
+        return ActionChunk(actions.astype(np.float32), world.timestamp + 1.0 / CONTROL_HZ, source=self.label)
+
+    def reset(self):
+        self.expert.reset()
+
+    def cache_status(self):
+        return {"policy": self.label, "frames": 0, "capacity": 0, "entries": [], "cache": "none (scripted expert)",
+                "steps": self.steps}
+
+
+class PolicyNode:
+    def __init__(self, node: Node, runner: Runner, args: argparse.Namespace) -> None:
+        self.node, self.runner, self.args = node, runner, args
+        self.rng = np.random.default_rng(args.seed)
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self.images: dict[str, tuple[M.Image, float]] = {}  # camera -> (message, arrival time)
+        self.state = np.full(STATE_DIM, np.nan, np.float32)
+        self.world: tuple[M.WorldState, float] | None = None
+        self.instruction = {"sim": "", "operator": ""}
+        self.default_instruction = args.instruction
+        self._reset = False
+        self.frames_since = 0
+        self.delta = self._draw_delta()
+        self.seq = 0
+        self.last_skip = ""
+        self.chunk_pub = node.publisher("chunk", reliable=True)
+        self.cache_pub = node.publisher("cache_status")
+        if runner.needs_images:
+            node.subscribe("image", self.on_image)
+        else:
+            node.subscribe("world", self.on_world)
+        node.subscribe("arm_state", self.on_state)
+        node.subscribe("instruction", self.on_instruction)
+        node.subscribe("cache_reset", self.on_cache_reset)
+        node.info = lambda: {"policy": runner.label, "delta": list(args.delta), "steps": self.seq,
+                             "last_skip": self.last_skip, "instruction": self.current_instruction()}
+
+    def _draw_delta(self) -> int:
+        a, b = self.args.delta
+        return int(self.rng.integers(a, b + 1))
+
+    # -- callbacks
+
+    def _tick(self) -> None:
+        with self._lock:
+            self.frames_since += 1
+            due = self.frames_since >= self.delta
+        if due:
+            self._wake.set()
+
+    def on_image(self, msg: M.Image) -> None:
+        with self._lock:
+            self.images[msg.camera] = (msg, now())
+        if msg.camera == self.args.clock_camera:
+            self._tick()
+
+    def on_world(self, msg: M.WorldState) -> None:
+        with self._lock:
+            self.world = (msg, now())
+        self._tick()
+
+    def on_state(self, msg: M.JointState) -> None:
+        with self._lock:
+            self.state[arm_slice(msg.arm)] = msg.position
+
+    def on_instruction(self, msg: M.Instruction) -> None:
+        with self._lock:
+            self.instruction["sim" if msg.source == "sim" else "operator"] = msg.text
+
+    def on_cache_reset(self, msg: M.CacheReset) -> None:
+        with self._lock:
+            self._reset = True
+        self.node.count("cache_resets")
+
+    def current_instruction(self) -> str:
+        return self.instruction["operator"] or self.instruction["sim"] or self.default_instruction
+
+    # -- stepping
+
+    def _observation(self) -> tuple[Observation | None, M.WorldState | None, str]:
+        """What to step on, or a reason to skip."""
+        t = now()
+        with self._lock:
+            state = self.state.copy()
+            images = dict(self.images)
+            world = self.world
+        if np.isnan(state).any():
+            return None, None, "no arm state yet"
+        if not self.runner.needs_images:
+            if world is None or t - world[1] > self.args.stale:
+                return None, None, "world state stale"
+            return None, world[0], ""
+        for cam in CAMERAS:
+            if cam not in images:
+                return None, None, f"no frame from camera {cam}"
+            if t - images[cam][1] > self.args.stale:
+                return None, None, f"camera {cam} stale ({t - images[cam][1]:.2f} s)"
+        try:
+            pixels = {cam: images[cam][0].to_array() for cam in CAMERAS}
+        except M.DecodeError as e:
+            self.node.rejects.add("image", str(e))
+            return None, None, "undecodable frame"
+        stamp = min(images[cam][0].timestamp for cam in CAMERAS)  # the oldest view bounds the age
+        return Observation(pixels, state, self.current_instruction(), stamp), None, ""
+
+    def step_once(self) -> bool:
+        with self._lock:
+            reset, self._reset = self._reset, False
+            self.frames_since = 0
+        if reset:
+            self.runner.reset()
+        obs, world, why = self._observation()
+        if why:
+            self.node.count("skipped_steps")
+            if why != self.last_skip:
+                self.node.log.warning("skipping a step: %s", why)
+            self.last_skip, self.node.state = why, f"waiting: {why}"
+            return False
+        chunk = self.runner.step(obs, world)
+        t = now()
+        self.chunk_pub.put(M.Chunk.from_chunk(chunk, self.seq, sent=t))
+        self.cache_pub.put(M.CacheStatus.from_status(self.runner.cache_status(), t))
+        self.seq += 1
+        self.delta = self._draw_delta()
+        self.last_skip, self.node.state = "", "ok"
+        self.node.count("steps")
+        return True
+
+    def run(self) -> None:
+        last_cache = 0.0
+        while self.node.running:
+            if self._wake.wait(0.25):
+                self._wake.clear()
+                self.step_once()
+            else:  # nothing is arriving: say why no step happens
+                _, _, why = self._observation()
+                if why:
+                    if why != self.last_skip:
+                        self.node.log.warning("waiting: %s", why)
+                    self.last_skip, self.node.state = why, f"waiting: {why}"
+            if now() - last_cache >= 0.5:
+                last_cache = now()
+                self.cache_pub.put(M.CacheStatus.from_status(self.runner.cache_status(), last_cache))
+
+
+def make_runner(args: argparse.Namespace, log) -> Runner:
+    spec = args.policy
+    if spec == "auto":
+        ckpt = find_checkpoint()
+        if ckpt is None:
+            log.warning("no trained checkpoint found (%s): running the scripted expert for %s, labelled expert:%s",
+                        ", ".join(CHECKPOINT_CANDIDATES), args.task, args.task)
+            return ExpertRunner(args.task, args.horizon)
+        spec = str(ckpt)
+    if spec.startswith("expert:"):
+        return ExpertRunner(spec.split(":", 1)[1], args.horizon)
+    return ModelRunner(Path(spec), args)
+
+
+def main(argv: list[str]) -> int:
+    args = parse(argv)
+    setup_logging(args.log_level, args.name or "policy")
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    node = Node.from_args(MANIFEST, args)
+    node.install_signal_handlers()
+    try:
+        runner = make_runner(args, node.log)
+        node.log.info("running %s", runner.label)
+        PolicyNode(node, runner, args).run()
+    finally:
+        node.close()
+    return 0
