@@ -162,6 +162,7 @@ class Node:
         self._lock = threading.Lock()
         self._errors_logged: set[str] = set()
         self._declared: list[Any] = []
+        self.subscribed: set[str] = set()  # key names this node actually listens to (in its heartbeat)
         self._closed = False
         self._owns_session = session is None
         cfg = zenoh_config(zenoh_config_path, connect, listen)
@@ -281,6 +282,7 @@ class Node:
                 self._error_once(f"{key_name} callback", e)
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.subscribed.add(key_name)
 
     def serve(self, key_name: str, handler: Callable[[M.Message], M.Message], **fields: str) -> None:
         """A queryable: ``handler(request) -> reply``; errors are replied as Zenoh errors."""
@@ -327,10 +329,12 @@ class Node:
 
     def heartbeat(self) -> None:
         try:
-            info = self.info()
+            info = dict(self.info())
         except Exception as e:
             self._error_once("status info", e)
             info = {}
+        info.setdefault("pid", os.getpid())
+        info.setdefault("subscribed", sorted(self.subscribed))
         self._status_pub.put(M.encode(M.Status(self.name, now(), self.state, self.counters(), info)))
 
     def _heartbeat_loop(self) -> None:

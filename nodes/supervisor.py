@@ -158,7 +158,7 @@ class Supervisor:
             cfg = zenoh_config(self.spec.zenoh_config, self.spec.router_connect, self.spec.router_listen, "router")
             cfg.insert_json5("connect/exit_on_failure", "false")  # remote routers may come later
         else:
-            cfg = zenoh_config(self.spec.zenoh_config)
+            cfg = zenoh_config(self.spec.zenoh_config, self.spec.router_connect or None)
         self.session = open_session(cfg, wait=10.0, stop=self.stop_event, log=log)
         self._subs.append(watch_alive(self.session, self.keys, self._on_alive))
         self._subs.append(self.session.declare_subscriber(f"{self.keys.prefix}/status/*", self._on_status))
@@ -183,9 +183,9 @@ class Supervisor:
     def command(self, spec: NodeSpec) -> list[str]:
         cmd = [sys.executable, "-m", "streampi", "node", spec.type, "--robot", self.spec.robot,
                "--name", spec.name, "--zenoh-config", str(self.spec.zenoh_config)]
-        if self.spec.router:
-            for ep in self.spec.router_listen:
-                cmd += ["--connect", _loopback(ep)]
+        endpoints = [_loopback(ep) for ep in self.spec.router_listen] if self.spec.router else self.spec.router_connect
+        for ep in endpoints:  # no router hosted here: the nodes join the routers named in [router] connect
+            cmd += ["--connect", ep]
         return cmd + list(spec.args)
 
     def _start(self, child: Child) -> None:
