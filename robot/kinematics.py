@@ -70,19 +70,21 @@ class ArmKinematics:
         return j[:, :6].copy()
 
     def ik(self, target: np.ndarray, q0: np.ndarray, frame: str = "grasp", *, position_only: bool = False,
-           axis: np.ndarray | None = None, max_iter: int = 200, damping: float = 1e-3, tol_pos: float = 1e-4,
+           axis: np.ndarray | None = None, axis_of: str = "z", max_iter: int = 200, damping: float = 1e-3, tol_pos: float = 1e-4,
            tol_rot: float = 1e-3) -> IKResult:
         """Damped least squares towards ``target`` (4, 4, base frame) from ``q0``, clamped to limits.
 
         Modes: full pose (default); ``position_only``; or ``axis`` = (3,) direction in the base
-        frame that the frame's z axis must point along, rotation about it free (top-down grasps of
-        round objects). ``rot_error`` is the angle between the wanted and the reached orientation
-        (or z axis).
+        frame that the frame's ``axis_of`` ("x", "y" or "z") axis must point along, rotation about
+        it free (z: top grasps of round objects at any yaw; y: fingers closing along a given line
+        at any lean). ``rot_error`` is the angle between the wanted and the reached orientation
+        (or axis).
         """
         want = _se3(target)
         q = self._full_q(np.clip(np.asarray(q0, float), self.lower, self.upper))
         fid = self._fid[frame]
         free_axis = None if axis is None else np.asarray(axis, float) / np.linalg.norm(axis)
+        col = "xyz".index(axis_of)
         it = 0
         for it in range(1, max_iter + 1):
             pin.framesForwardKinematics(self.model, self.data, q)
@@ -92,8 +94,8 @@ class ArmKinematics:
                 err = want.translation - cur.translation  # (3,) in base axes
                 pe, re = float(np.linalg.norm(err)), 0.0
                 if free_axis is not None:
-                    z = cur.rotation[:, 2]
-                    perp = np.eye(3) - np.outer(z, z)  # spin about z is free
+                    z = cur.rotation[:, col]
+                    perp = np.eye(3) - np.outer(z, z)  # spin about the axis is free
                     err = np.concatenate([err, np.cross(z, free_axis)])
                     jac = np.vstack([jac[:3], perp @ jac[3:]])
                     re = float(np.arccos(np.clip(z @ free_axis, -1, 1)))
@@ -116,7 +118,7 @@ class ArmKinematics:
         if position_only:
             re = 0.0
         elif free_axis is not None:
-            re = float(np.arccos(np.clip(cur.rotation[:, 2] @ free_axis, -1, 1)))
+            re = float(np.arccos(np.clip(cur.rotation[:, col] @ free_axis, -1, 1)))
         else:
             re = float(np.linalg.norm(pin.log3(cur.actInv(want).rotation)))
         return IKResult(q[:6].copy(), pe < 10 * tol_pos and re < 10 * tol_rot, pe, re, it)

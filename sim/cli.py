@@ -51,7 +51,11 @@ def check(task: str, n: int, options: dict, write: bool) -> int:
         wins = []
         for seed in range(n):
             env.seed = seed
-            wins.append(run_episode(env, policy))
+            try:
+                wins.append(run_episode(env, policy))
+            except RuntimeError as e:  # an expert that cannot plan counts as a failure, loudly
+                print(f"seed {seed}: {policy} raised {e}", file=sys.stderr)
+                wins.append(False)
         results[policy] = wins
     env.close()
     rows = [[task, env.level, p, f"{sum(w)}/{n}", [i for i, ok in enumerate(w) if ok != (p == 'expert')][:20]]

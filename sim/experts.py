@@ -167,3 +167,57 @@ class Expert:
         if self.plan is None:
             return np.tile(np.asarray(privileged.get("hold", ready_q14()), np.float32), (horizon, 1))
         return self.plan.sample(times).astype(np.float32)
+
+
+def across_grasp(arm: str, pos, closing_dir, seed: np.ndarray, tilt: float = GRASP_TILT) -> np.ndarray:
+    """(6,) joints for a top grasp at ``pos`` whose fingers close along the horizontal
+    ``closing_dir`` (e.g. across a lying bottle). The approach axis leans ``tilt`` about the
+    closing axis, so both pads stay vertical to the object; of the equivalent candidates (lean
+    either way, fingers flipped) the reachable one closest to ``seed`` wins."""
+    c = np.array([closing_dir[0], closing_dir[1], 0.0])
+    c /= np.linalg.norm(c)
+    along = np.cross([0.0, 0.0, 1.0], c)  # horizontal, perpendicular to the closing axis
+    kin = kinematics()
+    for lean_angle in (tilt, tilt + math.radians(12), tilt + math.radians(24)):  # lean more if out of reach
+        q = _across_candidates(kin, arm, pos, c, along, seed, lean_angle)
+        if q is not None:
+            return q
+    # last resort: any lean, fingers still closing along c (rotation about the closing axis free)
+    for flip in (1.0, -1.0):
+        t = np.eye(4)
+        t[:3, 3] = pos
+        res = kin.ik(arm, t, seed, axis=flip * c, axis_of="y")
+        if res.success and kinematics().fk(arm, res.q, "grasp")[2, 2] < -0.3:  # still pointing down-ish
+            return res.q
+    raise RuntimeError(f"no reachable across-grasp for {arm} at {np.round(pos, 3)}")
+
+
+def _across_candidates(kin, arm, pos, c, along, seed, tilt):
+    best, best_cost = None, math.inf
+    for lean in (1.0, -1.0):
+        z = -math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + lean * math.sin(tilt) * along
+        for flip in (1.0, -1.0):
+            y = flip * c
+            t = np.eye(4)
+            t[:3, :3] = np.column_stack([np.cross(y, z), y, z])
+            t[:3, 3] = pos
+            res = kin.ik(arm, t, seed)
+            if res.success:
+                cost = float(np.abs(res.q - seed).sum())
+                if cost < best_cost:
+                    best, best_cost = res.q, cost
+    return best
+
+
+def offset(arm: str, q6: np.ndarray, dpos, frame: str = "grasp") -> np.ndarray:
+    """(6,) joints moving ``frame`` by ``dpos`` (world) from ``q6``, keeping the orientation when
+    reachable and otherwise changing it as little as damped least squares does (position only)."""
+    kin = kinematics()
+    t = kin.fk(arm, q6, frame)
+    t[:3, 3] += dpos
+    res = kin.ik(arm, t, q6, frame)
+    if not res.success:
+        res = kin.ik(arm, t, q6, frame, position_only=True)
+    if not res.success:
+        raise RuntimeError(f"cannot move {arm} by {np.round(dpos, 3)} from {np.round(t[:3, 3], 3)}")
+    return res.q

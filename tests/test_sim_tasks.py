@@ -1,0 +1,87 @@
+"""Every task: deterministic per seed, bad actions handled, expert succeeds, holding does not.
+
+The 100-seed expert check is a command (its result is committed in docs/results/):
+``streampi sim --task <name> --check 100``. Here a few seeds per task keep ``make test`` fast.
+"""
+import msgpack
+import numpy as np
+import pytest
+
+import sim
+from sim import experts as E
+from sim.cli import run_episode
+
+IMPLEMENTED = [t for t in sim.TASKS if t in ("shell_game", "rolling_bottle", "cup_sleeve", "pen_bottle")]
+SEEDS = 3
+
+
+def _importable(name):
+    try:
+        sim.task_class(name)
+        return True
+    except ImportError:
+        return False
+
+
+TASKS = [t for t in IMPLEMENTED if _importable(t)]
+
+
+@pytest.fixture(scope="module", params=TASKS)
+def env(request):
+    e = sim.make(request.param, seed=0, image_size=32)
+    yield e
+    e.close()
+
+
+def test_registry():
+    assert sim.TASKS == ("shell_game", "rolling_bottle", "cup_sleeve", "pen_bottle")
+    with pytest.raises(ValueError):
+        sim.make("no_such_task")
+
+
+def test_observation_contract(env):
+    obs = env.reset()
+    assert set(obs.images) == {"front", "left_wrist", "right_wrist"}
+    assert obs.images["front"].shape == (32, 32, 3) and obs.state.shape == (14,) and obs.state.dtype == np.float32
+    assert obs.instruction == env.instruction and obs.instruction
+    priv = msgpack.unpackb(msgpack.packb(env.privileged()))
+    assert priv["task"] == env.name and priv["time"] == 0.0
+    chunk = env.expert().act(env.privileged(), 10)
+    assert chunk.shape == (10, 14) and chunk.dtype == np.float32
+
+
+def test_deterministic_per_seed_and_seeds_differ(env):
+    def run(seed):
+        env.reset(seed=seed)
+        ex = env.expert()
+        for _ in range(20):
+            obs = env.step(ex.act(env.privileged(), 1)[0])
+        return obs.images["front"], env.privileged()
+
+    a, pa = run(4)
+    b, pb = run(4)
+    np.testing.assert_array_equal(a, b)
+    assert pa == pb
+    others = [run(s)[0] for s in (5, 6, 7)]  # (two seeds may draw the same shell-game pattern)
+    assert any(not np.array_equal(a, c) for c in others)
+
+
+def test_bad_actions(env):
+    env.reset()
+    steps = env.steps
+    for bad in (np.zeros(7), np.full(14, np.nan), "x"):
+        with pytest.raises(ValueError):
+            env.step(bad)
+    assert env.steps == steps  # nothing was applied
+    q = np.array(E.ready_q14())
+    q[0] = 99.0
+    env.step(q)
+    assert env.sim.last_clamped and env.sim.command()[0] < 3.0
+
+
+def test_expert_succeeds_and_hold_fails(env):
+    for seed in range(SEEDS):
+        env.seed = seed
+        assert run_episode(env, "expert"), (env.name, seed)
+    env.seed = 0
+    assert not run_episode(env, "hold")
