@@ -1,0 +1,121 @@
+"""Supervisor: stack files, restart policy with backoff and a maximum, shutdown without orphans.
+The process tests use camera nodes (no simulator, no torch) so they stay cheap."""
+import os
+import signal
+import time
+
+import pytest
+
+from nodes import supervisor as S
+from nodes.probe import LaunchedStack, Probe, pid_alive, wait_for
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "stack.toml"
+    p.write_text(text)
+    return p
+
+
+def test_load_parses_nodes_and_defaults(tmp_path):
+    spec = S.load(_write(tmp_path, """
+robot = "rig-a"
+[router]
+listen = ["tcp/0.0.0.0:7500"]
+[[node]]
+name = "front"
+type = "camera"
+args = ["--camera", "front", "--fps", 30]
+[[node]]
+name = "executor"
+restart = "always"
+max_restarts = 3
+"""), log_dir=str(tmp_path / "logs"))
+    assert spec.robot == "rig-a" and [n.name for n in spec.nodes] == ["front", "executor"]
+    assert spec.nodes[0].args == ["--camera", "front", "--fps", "30"] and spec.nodes[1].type == "executor"
+    assert spec.nodes[1].restart == "always" and spec.nodes[1].max_restarts == 3
+    cmd = S.Supervisor(spec, table=False).command(spec.nodes[0])
+    assert cmd[-4:] == ["--camera", "front", "--fps", "30"]
+    assert "--robot" in cmd and "rig-a" in cmd and "--name" in cmd
+    assert cmd[cmd.index("--connect") + 1] == "tcp/127.0.0.1:7500"  # nodes reach 0.0.0.0 via loopback
+
+
+@pytest.mark.parametrize("text, match", [
+    ('robot = "a"\nbogus = 1\n', "unknown top-level"),
+    ('[[node]]\nname = "a"\n[[node]]\nname = "a"\n', "unique"),
+    ('[[node]]\nname = "a"\nrestart = "sometimes"\n', "restart"),
+    ('robot = "a/b"\n', "invalid robot"),
+    ('[[node]]\nname = "a"\ncolour = "red"\n', "colour"),
+])
+def test_load_refuses_bad_stack_files(tmp_path, text, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        S.load(_write(tmp_path, text))
+
+
+def test_cli_reports_a_bad_file_without_a_traceback(tmp_path, capsys):
+    assert S.main([str(_write(tmp_path, "robot = 'a'\nbogus = 1\n"))]) == 2
+    assert "unknown top-level" in capsys.readouterr().err
+
+
+def test_status_table_lists_every_node(tmp_path):
+    spec = S.load(_write(tmp_path, '[[node]]\nname = "cam"\ntype = "camera"\n'), log_dir=str(tmp_path / "l"))
+    sup = S.Supervisor(spec, table=False)
+    text = sup._render(sup.snapshot())
+    assert "cam" in text and "restarts" in text and "pending" in text
+
+
+STACK = """
+robot = "suptest"
+[[node]]
+name = "cam"
+type = "camera"
+args = ["--width", "32", "--height", "32", "--fps", "10"]
+backoff = 0.2
+[[node]]
+name = "oneshot"
+type = "camera"
+args = ["--width", "32", "--height", "32", "--fps", "10"]
+restart = "no"
+[[node]]
+name = "broken"
+type = "camera"
+args = ["--source", "/nonexistent/clip.mp4"]
+max_restarts = 2
+backoff = 0.1
+"""
+
+
+@pytest.mark.stack
+def test_restart_policy_backoff_max_and_clean_shutdown(tmp_path):
+    with LaunchedStack(STACK, tmp_path) as stack, Probe("suptest", stack.endpoint) as p:
+        assert p.wait_for(lambda: p.alive.get("cam") and p.alive.get("oneshot"), 60), stack.logs()
+        # a node that cannot start is retried max_restarts times, then left failed
+        assert wait_for(lambda: stack.node("broken").get("process") == "failed", 60), stack.logs()
+        assert stack.node("broken")["restarts"] == 2 and stack.node("broken")["last_rc"] == 1
+        assert "cannot open camera source" in (stack.log_dir / "broken.log").read_text()
+        # on-failure: kill -9 -> restarted; liveliness comes back
+        cam = stack.node("cam")["pid"]
+        os.kill(cam, signal.SIGKILL)
+        assert wait_for(lambda: stack.node("cam").get("restarts") == 1 and stack.node("cam")["pid"] != cam, 30)
+        assert p.wait_for(lambda: p.alive.get("cam"), 30)
+        # restart = "no": a killed node stays down, and its liveliness token is gone
+        one = stack.node("oneshot")["pid"]
+        os.kill(one, signal.SIGKILL)
+        assert wait_for(lambda: stack.node("oneshot").get("process") == "exited", 30)
+        assert p.wait_for(lambda: p.alive.get("oneshot") is False, 30)
+        assert stack.node("oneshot")["restarts"] == 0
+        pids = stack.child_pids()
+        took = stack.stop()
+        assert took < 5.0 and not any(pid_alive(x) for x in pids)
+
+
+@pytest.mark.stack
+def test_children_die_with_a_killed_supervisor(tmp_path):
+    stack = LaunchedStack(STACK.split("[[node]]\nname = \"oneshot\"")[0], tmp_path)
+    try:
+        assert wait_for(lambda: stack.node("cam").get("alive"), 60), stack.logs()
+        pid = stack.node("cam")["pid"]
+        os.kill(stack.proc.pid, signal.SIGKILL)  # no chance to clean up
+        stack.proc.wait()
+        assert wait_for(lambda: not pid_alive(pid), 10), "camera node orphaned"
+    finally:
+        stack.stop()
