@@ -182,7 +182,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     per_rank = cfg.batch_size // dist.world
     mine = slice(dist.rank * per_rank, (dist.rank + 1) * per_rank)
     use_bf16 = device.type == "cuda"
-    extra = {"dataset_episodes": int(len(train_eps)), "val_episodes": [int(e) for e in val_eps], "world_size": dist.world}
+    extra = {"tasks": sorted({ds.task(int(e)) for e in train_eps}), "dataset_episodes": int(len(train_eps)), "val_episodes": [int(e) for e in val_eps], "world_size": dist.world}
 
     log = None
     if dist.main:

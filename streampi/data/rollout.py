@@ -25,6 +25,9 @@ class RolloutConfig:
     jitter: tuple[int, int] | None = None  # draw δ ~ U{lo..hi} per request instead (test-time jitter)
     executor: bool = True
     control_hz: float = 200.0
+    # The executor tracks its plan this far ahead of now: compensates the position servos' lag
+    # (with 0 the scripted expert misses its shell-game grasps; 2 frames make it succeed).
+    lookahead: float = 2.0 / CONTROL_HZ
     stop_on_success: bool = True
     extra_frames: int = 0  # frames kept after success (lets a recorded demo show the outcome)
 
@@ -52,7 +55,7 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
         from robot.executor import ChunkExecutor
         from robot.executor.config import ExecutorConfig
 
-        executor = ChunkExecutor(ExecutorConfig(control_hz=cfg.control_hz))
+        executor = ChunkExecutor(ExecutorConfig(control_hz=cfg.control_hz, lookahead=cfg.lookahead))
         executor.tick(sim.time, sim.joint_state())
     result = RolloutResult(success=False, frames=0)
     if record:

@@ -1,0 +1,56 @@
+"""Record (real shell game + expert) -> train -> checkpoint -> eval, end to end, tiny sizes."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from streampi.data.lerobot import LeRobotDataset, check_format
+from streampi.data.record import record
+from streampi.data.rollout import RolloutConfig
+from streampi.evaluate import EvalConfig, evaluate, main as eval_main, wilson
+from streampi.train import main as train_main
+from test_train import MICRO
+
+
+def test_wilson_interval():
+    lo, hi = wilson(40, 50)
+    assert lo == pytest.approx(0.6696, abs=1e-3) and hi == pytest.approx(0.8876, abs=1e-3)
+    assert wilson(0, 50)[0] == 0.0 and wilson(50, 50)[1] == 1.0
+    lo, hi = wilson(0, 10)
+    assert hi == pytest.approx(0.2775, abs=1e-3)
+
+
+def test_record_train_eval_round_trip(tmp_path):
+    ds_dir = tmp_path / "ds"
+    rollout = RolloutConfig(max_frames=10, stop_on_success=False)  # too short for the expert to finish: keep them anyway
+    summary = record("shell_game", 2, str(ds_dir), workers=1, image_size=32, options={"level": "touch"}, rollout=rollout,
+                     instruction="find the ball", progress=False, keep_failed=True)
+    assert summary["episodes"] == 2 and check_format(ds_dir) == []
+    ds = LeRobotDataset(ds_dir)
+    assert ds.num_frames == 20 and ds.tasks == ["find the ball"]
+    assert {"pattern", "swaps", "answer", "seed"} <= {k[6:] for k in ds.episodes[0] if k.startswith("extra/")}
+
+    out = tmp_path / "run"
+    overrides = MICRO + ",num_views=1"
+    assert train_main(["--dataset", str(ds_dir), "--out", str(out), "--steps", "2", "--batch-size", "4", "--frames", "3",
+                       "--warmup", "1", "--threads", "1", "--overrides", overrides, "--no-progress"]) == 0
+    ckpt = out / "final"
+    cfg = json.loads((ckpt / "config.json").read_text())
+    assert cfg["extra"]["train"]["tasks"] == ["find the ball"]
+
+    prefix = tmp_path / "eval" / "sg"
+    rc = eval_main(["--checkpoint", str(ckpt), "--task", "shell_game", "--episodes", "2", "--frames", "3", "--interval", "3",
+                    "--cache", "tumbling", "--option", "level=touch", "--out", str(prefix), "--no-progress", "--videos", "1"])
+    assert rc == 0
+    result = json.loads(prefix.with_suffix(".json").read_text())
+    assert result["episodes"] == 2 and 0.0 <= result["success_rate"] <= 1.0
+    assert result["episodes_detail"][0]["frames"] == 135  # a full shell-game episode (4.5 s)
+    assert (tmp_path / "eval" / "sg_videos" / "episode_100000.mp4").exists()
+    assert "Wilson" in prefix.with_suffix(".md").read_text()
+
+    # sliding cache + test-time jitter, short episodes
+    res = evaluate(EvalConfig(str(ckpt), "shell_game", episodes=1, frames=3, cache="sliding", jitter=True,
+                              options=(("level", "touch"),), max_frames=15), progress=False)
+    assert res["episodes"] == 1 and res["episodes_detail"][0]["frames"] == 15
