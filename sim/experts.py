@@ -221,3 +221,22 @@ def offset(arm: str, q6: np.ndarray, dpos, frame: str = "grasp") -> np.ndarray:
     if not res.success:
         raise RuntimeError(f"cannot move {arm} by {np.round(dpos, 3)} from {np.round(t[:3, 3], 3)}")
     return res.q
+
+
+def side_grasp_dir(arm: str, pos) -> np.ndarray:
+    """(2,) closing direction for an upright object at ``pos``: across the line from ``arm``'s
+    base, so the gripper leans away from the robot and both pads stay vertical."""
+    base = kinematics().mounts[arm][:3, 3]
+    d = np.asarray(pos[:2], float) - base[:2]
+    d /= np.linalg.norm(d)
+    return np.array([-d[1], d[0]])
+
+
+def line(arm: str, q6: np.ndarray, dpos, n: int, frame: str = "grasp") -> list[np.ndarray]:
+    """``n`` joint vectors along the straight line from ``q6``'s ``frame`` by ``dpos`` (the last
+    one at the end); joint-space interpolation between far-apart IK solutions would bow."""
+    out, q = [], np.asarray(q6, float)
+    for k in range(1, n + 1):
+        q = offset(arm, q, np.asarray(dpos, float) / n, frame)
+        out.append(q)
+    return out

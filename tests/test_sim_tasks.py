@@ -11,7 +11,7 @@ import sim
 from sim import experts as E
 from sim.cli import run_episode
 
-IMPLEMENTED = [t for t in sim.TASKS if t in ("shell_game", "rolling_bottle", "cup_sleeve", "pen_bottle")]
+IMPLEMENTED = list(sim.TASKS)
 SEEDS = 3
 
 
