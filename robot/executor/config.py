@@ -36,7 +36,7 @@ class ExecutorConfig:
     max_tracking_error: float | None = None  # [rad or m] measured vs commanded; exceeded -> e-stop
     # --- collisions and Cartesian chunks (robot.kinematics)
     check_collisions: bool = True
-    collision_stride: int = 1  # check every n-th knot of a chunk
+    collision_stride: int = 2  # check every n-th knot (and the last) of a chunk: ~0.4 ms per knot
     cartesian: bool = False  # chunks hold per arm [x, y, z, rx, ry, rz, gripper] (rotation vector)
 
     def __post_init__(self) -> None:

@@ -18,7 +18,7 @@ import ruckig
 from robot.executor.config import ArmLimits
 
 DOF = 7
-_TOL = 1e-7  # numerical slack on the limit checks [rad or m]
+_TOL = 1e-9  # numerical slack on the stop-extent check [rad or m]; brake() clips it away
 
 
 class ArmOTG:
@@ -92,11 +92,10 @@ class ArmOTG:
         return lo, hi
 
     def _stop_safe(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> bool:
-        lower, upper = self.limits.lower - _TOL, self.limits.upper + _TOL
-        if np.any(p < lower) or np.any(p > upper):
+        if np.any(p < self.limits.lower) or np.any(p > self.limits.upper):
             return False
         lo, hi = self.stop_extent(p, v, a)
-        return bool(np.all(lo >= lower) and np.all(hi <= upper))
+        return bool(np.all(lo >= self.limits.lower - _TOL) and np.all(hi <= self.limits.upper + _TOL))
 
     def track(self, target_p: np.ndarray, target_v: np.ndarray, target_a: np.ndarray, h: float, blend: float) -> bool:
         """Advance ``h`` seconds toward the target state, to be reached in ``blend`` seconds;
