@@ -283,10 +283,12 @@ class DashboardModel:
             h.status_received = now
             self._bump("nodes")
 
-    def on_malformed(self, kind: str, count: int = 1) -> None:
+    def set_malformed(self, counts: dict[str, int]) -> None:
+        """Bad payloads this dashboard dropped, per message kind (from the node's reject counter)."""
         with self._lock:
-            self._malformed[kind] = self._malformed.get(kind, 0) + count
-            self._bump("nodes")
+            if counts != self._malformed:
+                self._malformed = dict(counts)
+                self._bump("nodes")
 
     def on_instruction(self, text: str) -> None:
         with self._lock:
@@ -374,7 +376,9 @@ class DashboardModel:
             if not self._executor:
                 return None
             v = _find(self._executor, "estop", "estop_latched", "e_stop")
-            return None if v is None else bool(v)
+            if v is None:  # no flag: the status message's state string says it
+                return self._executor.get("state") == "estop" if "state" in self._executor else None
+            return bool(v)
 
     def instruction(self) -> str:
         with self._lock:

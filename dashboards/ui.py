@@ -31,7 +31,7 @@ from dashboards.model import (
     polyline_segments,
     trajectory_colors,
 )
-from streampi.types import CAMERAS
+from streampi.types import CAMERAS, arm_slice
 
 
 @dataclass
@@ -47,29 +47,58 @@ class Controls:
 
 
 class ArmsScene:
-    """Both PiPER arms in the 3D scene, posed from the measured 14-dim state."""
+    """Both PiPER arms (the generated URDF) in the 3D scene, posed from the measured 14-dim state."""
 
-    def __init__(self, server: viser.ViserServer, urdf, base_poses: dict[str, tuple[np.ndarray, np.ndarray]]):
-        # urdf: a yourdfpy.URDF; base_poses: arm -> (position (3,), wxyz (4,)) of its base in the world
+    def __init__(self, server: viser.ViserServer, urdf, mounts: dict[str, np.ndarray]):
+        # urdf: a yourdfpy.URDF; mounts: arm -> (4, 4) world pose of its base (robot/piper/rig.py)
         from viser.extras import ViserUrdf
 
         self._urdfs = {}
-        for arm, (pos, wxyz) in base_poses.items():
-            server.scene.add_frame(f"/arms/{arm}", position=pos, wxyz=wxyz, show_axes=False)
+        for arm, t in mounts.items():
+            wxyz = viser.transforms.SO3.from_matrix(np.asarray(t)[:3, :3]).wxyz
+            server.scene.add_frame(f"/arms/{arm}", position=np.asarray(t)[:3, 3], wxyz=wxyz, show_axes=False)
             self._urdfs[arm] = ViserUrdf(server, urdf, root_node_name=f"/arms/{arm}")
         self._n = {arm: len(u.get_actuated_joint_names()) for arm, u in self._urdfs.items()}
+        self._drawn = {arm: np.full(7, np.inf) for arm in mounts}
 
-    def update(self, state: np.ndarray) -> None:
-        from streampi.types import arm_slice
-
+    def update(self, state: np.ndarray, min_change: float = 1e-3) -> None:
+        """Re-pose an arm only when it moved by more than ``min_change`` (rad / m): posing a URDF
+        in viser costs ~4 ms per arm, the largest share of the dashboard's CPU."""
         for arm, u in self._urdfs.items():
             q = state[arm_slice(arm)]
-            if not np.isfinite(q).all():
+            if not np.isfinite(q).all() or np.max(np.abs(q - self._drawn[arm])) < min_change:
                 continue
+            self._drawn[arm] = q.copy()
             n = self._n[arm]
             # URDF actuated joints: 6 arm joints, then the fingers (each opens half the gripper width)
             cfg = np.concatenate([q[:6], np.full(max(0, n - 6), q[6] / 2.0)])[:n]
             u.update_cfg(cfg)
+
+
+def add_rig(server: viser.ViserServer) -> None:
+    """The static parts of the rig: table top and the front camera (robot/piper/rig.py)."""
+    from robot.piper import rig
+
+    server.scene.add_box(
+        "/rig/table", color=(205, 190, 160), dimensions=tuple(2 * rig.TABLE_HALF), position=tuple(rig.TABLE_CENTER)
+    )
+    # front camera: looking from FRONT_CAMERA_POS at FRONT_CAMERA_TARGET (z forward, y down in OpenCV terms)
+    z = rig.FRONT_CAMERA_TARGET - rig.FRONT_CAMERA_POS
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x = x / np.linalg.norm(x)
+    rot = np.column_stack([x, np.cross(z, x), z])
+    server.scene.add_camera_frustum(
+        "/rig/front_camera",
+        fov=np.deg2rad(rig.FRONT_CAMERA_FOVY),
+        aspect=1.0,
+        scale=0.04,
+        color=(60, 60, 60),
+        wxyz=viser.transforms.SO3.from_matrix(rot).wxyz,
+        position=tuple(rig.FRONT_CAMERA_POS),
+    )
+    server.initial_camera.position = (1.25, 0.85, 0.95)
+    server.initial_camera.look_at = (0.25, 0.0, 0.12)
 
 
 def _jpeg_b64(image: np.ndarray, quality: int = 80) -> str:
@@ -92,22 +121,25 @@ class DashboardUI:
         tasks: tuple[str, ...] = (),
         arms: ArmsScene | None = None,
         clock: Callable[[], float] = time.monotonic,
+        scene_hz: float = 15.0,
     ) -> None:
         self.server = server
         self.model = model
         self.controls = controls
         self.arms = arms
         self.clock = clock
+        self.scene_hz = scene_hz  # arm poses in the 3D view; the cameras refresh at the full rate
         self._drawn: dict[str, int] = {}
         self._last: dict[str, float] = {}
         self._thumb_b64: dict[tuple[int, float], str] = {}
         self._estop_state = ""
+        self.drawn = {cam: 0 for cam in CAMERAS}  # frames pushed to the page, per camera
         self._lock = threading.Lock()  # refresh() vs button callbacks touching the same handles
 
         gui = server.gui
         gui.configure_theme(control_width="large", show_share_button=False, brand_color=(40, 90, 230))
         server.scene.set_up_direction("+z")
-        server.scene.add_grid("/table", width=1.6, height=1.2, cell_size=0.1, position=(0.0, 0.0, 0.0))
+        add_rig(server)
 
         # --- right (main) panel: safety first, then controls and health
         self._estop_html = gui.add_html(self._estop_banner(None))
@@ -163,7 +195,7 @@ class DashboardUI:
         for which in ("previous", "current", "executed"):
             for arm in ("left", "right"):
                 self._lines[which, arm] = server.scene.add_line_segments(
-                    f"/chunk/{which}/{arm}", empty, (0, 0, 0), thickness=0.006 if which == "current" else 0.003, visible=False
+                    f"/chunk/{which}/{arm}", empty, (0, 0, 0), thickness=0.008 if which == "current" else 0.004, visible=False
                 )
 
     # ---------------------------------------------------------------- controls
@@ -264,6 +296,7 @@ class DashboardUI:
                     f = self.model.frame(cam)
                     if f is not None:
                         handle.image = f.image
+                        self.drawn[cam] += 1
             if self._changed("executor", v) or self._estop_state == "":
                 latched = self.model.estop_latched()
                 state = {None: "unknown", True: "latched", False: "armed"}[latched]
@@ -272,7 +305,7 @@ class DashboardUI:
                     self._estop_html.content = self._estop_banner(latched)
             if self._due("cache", now, 0.1) and (self._changed("cache", v) or self._due("cache_age", now, 1.0)):
                 self._cache_html.content = self._cache_block(self.model.cache_thumbnails())
-            if self.arms is not None and self._due("arms", now, 1 / 30) and self._changed("state", v):
+            if self.arms is not None and self._due("arms", now, 1 / self.scene_hz) and self._changed("state", v):
                 self.arms.update(self.model.state())
             if self._changed("chunk", v):
                 self._draw_chunks()

@@ -115,6 +115,8 @@ def test_executor_status_estop_and_series():
     np.testing.assert_allclose(m.series("tracking_mrad")[1], [3.0])
     m.on_executor_status({"estop": False}, 2.0)
     assert m.estop_latched() is False
+    m.on_executor_status({"state": "estop"}, 3.0)  # no flag: the state string decides
+    assert m.estop_latched() is True
 
 
 def test_node_health_counts_restarts():
@@ -125,8 +127,7 @@ def test_node_health_counts_restarts():
     m.on_alive("policy", True, 3.5)  # a repeated PUT is not a restart
     h = m.nodes()["policy"]
     assert (h.alive, h.appearances, h.since) == (True, 2, 3.0)
-    m.on_malformed("image")
-    m.on_malformed("image", 2)
+    m.set_malformed({"image": 3})
     assert m.malformed() == {"image": 3}
 
 

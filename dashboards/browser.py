@@ -1,0 +1,158 @@
+"""Driving the dashboard page in headless Chromium (Debian's ``chromium`` + PyPI ``playwright``).
+
+Playwright never downloads a browser here: it launches the system Chromium by explicit path.
+Used by the dashboard tests, the soak (a real client connected for the whole run) and
+``python -m dashboards.browser --out docs/dashboard.png`` (the README screenshot).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import time
+from contextlib import contextmanager
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+from streampi.types import CAMERAS
+
+CHROMIUM_ARGS = (
+    "--no-sandbox",  # we run as root in a container
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",  # WebGL (the 3D scene) on the CPU
+    "--use-angle=swiftshader",
+    "--disable-background-networking",  # no calls home on a closed network
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+)
+
+
+def chromium_path() -> str:
+    for p in (os.environ.get("STREAMPI_CHROMIUM"), shutil.which("chromium"), "/usr/bin/chromium",
+              "/usr/lib/chromium/chromium"):
+        if p and os.path.exists(p):
+            return p
+    raise FileNotFoundError("no Chromium found: apt-get install chromium (make sysdeps does), "
+                            "or set STREAMPI_CHROMIUM")
+
+
+@contextmanager
+def open_page(url: str, width: int = 1600, height: int = 1000, timeout: float = 60.0) -> Iterator:
+    """A Playwright page on the dashboard, once the page has its first server state."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium_path(), args=list(CHROMIUM_ARGS), headless=True,
+                                    timeout=timeout * 1e3)
+        try:
+            page = browser.new_page(viewport={"width": width, "height": height})
+            page.set_default_timeout(timeout * 1e3)
+            page.goto(url, timeout=timeout * 1e3)
+            page.wait_for_selector("#streampi-estop", timeout=timeout * 1e3)
+            yield page
+        finally:
+            browser.close()
+
+
+def wait_for(cond, timeout: float, period: float = 0.2, what: str = "condition"):
+    """Poll ``cond()`` until it returns something truthy; raise ``TimeoutError`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        last = cond()
+        if last:
+            return last
+        time.sleep(period)
+    raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what} (last: {last!r})")
+
+
+def camera_images(page) -> dict[str, np.ndarray]:
+    """(H, W, 3) RGB pixels of each camera as the page shows it, cut from one page screenshot.
+
+    One JS round trip finds the elements (each label's sibling holds the <img>); one screenshot
+    covers all three (locator screenshots wait for an element to be "stable", which a 30 Hz image
+    never is, and each screenshot costs a full software-WebGL frame)."""
+    boxes = page.evaluate(
+        """(cams) => {
+            const out = {};
+            for (const cam of cams) {
+                const label = [...document.querySelectorAll("p")].find(e => e.textContent === cam);
+                const img = label && label.nextElementSibling && label.nextElementSibling.querySelector("img");
+                if (!img) continue;
+                const r = img.getBoundingClientRect();
+                out[cam] = [r.x, r.y, r.width, r.height];
+            }
+            return out;
+        }""",
+        list(CAMERAS),
+    )
+    shot = cv2.imdecode(np.frombuffer(page.screenshot(timeout=60e3), np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    out = {}
+    for cam, (x, y, w, h) in boxes.items():
+        x0, y0 = max(0, int(round(x))), max(0, int(round(y)))
+        crop = shot[y0 : int(round(y + h)), x0 : int(round(x + w))]
+        if crop.shape[0] >= 2 and crop.shape[1] >= 2:  # on screen
+            out[cam] = np.ascontiguousarray(crop)
+    return out
+
+
+def cache_seqs(page) -> list[int]:
+    """Sequence numbers of the cache thumbnails on the page, in page order."""
+    return [int(s) for s in page.eval_on_selector_all(".streampi-cache-thumb", "els => els.map(e => e.dataset.seq)")]
+
+
+def cache_images_shown(page) -> int:
+    """How many cache thumbnails carry a real image (not the 'frame not seen' placeholder)."""
+    return int(page.eval_on_selector_all(".streampi-cache-thumb img", "els => els.length"))
+
+
+def estop_state(page) -> str:
+    """``latched`` | ``armed`` | ``unknown``, as the banner shows it."""
+    return page.get_attribute("#streampi-estop", "data-estop") or ""
+
+
+def node_row(page, node: str) -> tuple[bool, int] | None:
+    """(alive, restarts) of ``node`` in the health table, None if not listed."""
+    row = page.locator(f'#streampi-nodes tr[data-node="{node}"]')
+    if row.count() == 0:
+        return None
+    alive = row.get_attribute("data-alive") == "1"
+    restarts = int(row.locator("td").nth(2).inner_text().strip() or 0)
+    return alive, restarts
+
+
+def press(page, label: str) -> None:
+    page.get_by_role("button", name=label, exact=True).click(timeout=20e3)
+
+
+def dismiss_notifications(page) -> None:
+    """Close toasts such as 'Software WebGL rendering detected' (headless Chromium has no GPU)."""
+    for btn in page.locator(".mantine-Notification-closeButton").all():
+        try:
+            btn.click(timeout=2e3)
+        except Exception:
+            pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m dashboards.browser", description="screenshot the running dashboard")
+    p.add_argument("--url", default="http://127.0.0.1:8080")
+    p.add_argument("--out", default="docs/dashboard.png")
+    p.add_argument("--wait", type=float, default=8.0, help="seconds to let the page fill before the shot")
+    p.add_argument("--size", default="1600x1000")
+    args = p.parse_args(argv)
+    w, h = (int(v) for v in args.size.split("x"))
+    with open_page(args.url, w, h) as page:
+        time.sleep(args.wait)
+        dismiss_notifications(page)
+        time.sleep(0.5)
+        page.screenshot(path=args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
