@@ -101,6 +101,11 @@ class PiperArm:
         """Enable all motors and the gripper (holding its current opening), then CAN joint mode."""
         piper = self._sdk()
         deadline = time.monotonic() + timeout
+        # Hold the gripper where it is: that needs its feedback first (0 would close it).
+        while piper.GetArmGripperMsgs().time_stamp == 0 or piper.GetArmJointMsgs().time_stamp == 0:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
         while True:
             piper.EnableArm(7)
             self._gripper_cmd = max(int(piper.GetArmGripperMsgs().gripper_state.grippers_angle), 0)
