@@ -253,8 +253,11 @@ class PolicyNode:
                 self.node.log.warning("skipping a step: %s", why)
             self.last_skip, self.node.state = why, f"waiting: {why}"
             return False
+        t0 = now()
         chunk = self.runner.step(obs, world)
         t = now()
+        chunk.timings["node_step_s"] = t - t0
+        chunk.timings["obs_age_s"] = t - chunk.timestamp  # capture -> chunk ready
         self.chunk_pub.put(M.Chunk.from_chunk(chunk, self.seq, sent=t))
         self.cache_pub.put(M.CacheStatus.from_status(self.runner.cache_status(), t))
         self.seq += 1

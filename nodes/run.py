@@ -28,10 +28,36 @@ def describe(name: str) -> str:
     return "\n".join(lines)
 
 
+def key_table() -> str:
+    """The key table of docs/ARCHITECTURE.md, generated from keys.SPECS and every node's manifest."""
+    from nodes.keys import SPECS
+
+    users: dict[str, dict[str, list[str]]] = {k: {"w": [], "r": []} for k in SPECS}
+    for name in NODES:
+        try:
+            m = manifest(name)
+        except ImportError:
+            continue
+        for role, port in m.ports():
+            users[port.key]["w" if role in ("writes", "serves") else "r"].append(m.node)
+    users["status"]["w"] = users["alive"]["w"] = ["every node"]
+    users["alive"]["r"] = ["dashboard", "supervisor"]
+    users["status"]["r"] = sorted(set(users["status"]["r"]) | {"supervisor"})
+    lines = ["| key under `streampi/<robot>/` | message | written by | read by | what |", "|---|---|---|---|---|"]
+    for k, spec in SPECS.items():
+        key = spec.template + (" (queryable)" if spec.queryable else "")
+        lines.append(f"| `{key}` | {spec.message or 'liveliness'} | {', '.join(users[k]['w']) or '-'} | "
+                     f"{', '.join(sorted(set(users[k]['r']))) or '-'} | {spec.doc} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: streampi node <name> [--robot R] [--zenoh-config F] [--connect EP] ... | --list\n")
+        print("usage: streampi node <name> [--robot R] [--zenoh-config F] [--connect EP] ... | --list | --key-table\n")
         print("nodes: " + ", ".join(NODES))
+        return 0
+    if argv[0] == "--key-table":
+        print(key_table())
         return 0
     if argv[0] == "--list":
         for name in NODES:

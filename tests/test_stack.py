@@ -183,6 +183,18 @@ env = {{ OMP_NUM_THREADS = "1" }}
         assert stack.probe.count("chunk") > n_a
 
 
+def test_sim_reset_queryable_switches_seed_and_refuses_unknown_tasks(stack):
+    p = stack.probe
+    n_episodes = p.count("episode")
+    (reply,) = p.query("sim_reset", M.SimReset("shell_game", 7), timeout=20)
+    assert reply.ok and reply.seed == 7 and reply.instruction
+    assert p.wait_for(lambda: p.count("episode") > n_episodes, 10)
+    assert p.latest("episode").reason in ("reset", "timeout", "success")  # why the previous one ended
+    (bad,) = p.query("sim_reset", M.SimReset("no_such_task", 1), timeout=20)
+    assert not bad.ok and "no_such_task" in bad.error
+    assert p.wait_for(lambda: p.status_of("sim").info["seed"] >= 7 and p.status_of("sim").state == "ok", 10)
+
+
 def test_kill_policy_executor_holds_supervisor_restarts_chunks_resume(stack):
     p = stack.probe
     assert wait_for(lambda: _all_alive(stack), 60)
