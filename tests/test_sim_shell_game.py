@@ -108,3 +108,23 @@ def test_same_seed_same_episode():
     for _ in range(5):
         oa, ob = a.step(E.ready_q14()), b.step(E.ready_q14())
     np.testing.assert_array_equal(oa.images["front"], ob.images["front"])
+
+
+@pytest.mark.parametrize("pattern", sg.PATTERNS)
+def test_ball_cup_ends_where_the_pattern_says(pattern):
+    start, pairs = sg.parse_pattern(pattern)
+    final = sg.SLOT_NAMES.index(pattern.split("-")[-1])
+    pos, slot_of = sg.cup_positions(sg.release_time(len(pairs)) + 0.01, pairs)
+    assert slot_of[start] == final  # cup i starts at slot i; the ball's cup is cup `start`
+    assert abs(pos[start, 1] - sg.SLOT_Y[final]) < 1e-9
+    assert sorted(np.round(pos[:, 1], 6)) == sorted(np.round(sg.SLOT_Y, 6))  # one cup per slot
+
+
+def test_cups_never_overlap_during_the_shuffle():
+    for pattern in sg.PATTERNS:
+        _, pairs = sg.parse_pattern(pattern)
+        for t in np.arange(0, sg.release_time(len(pairs)) + 0.05, 0.002):
+            pos, _ = sg.cup_positions(t, pairs)
+            for i in range(3):
+                for j in range(i + 1, 3):
+                    assert np.linalg.norm(pos[i, :2] - pos[j, :2]) > 2 * sg.CUP_RADIUS + 0.005, (pattern, t)

@@ -72,36 +72,35 @@ def release_time(n_swaps: int) -> float:
 def cup_positions(t: float, pairs: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     """Game-master schedule: ((3, 3) cup centres, (3,) slot of each cup) at time ``t``.
 
-    Cup i starts at slot i. Only the pair sequence matters, never where the ball is.
+    Cup i starts at slot i; ``slot_of`` is where each cup is after the swaps completed by ``t``.
+    Only the pair sequence matters, never where the ball is.
     """
-    z_rest = CUP_HEIGHT / 2
+    slots = np.array([[SLOT_X, y, CUP_HEIGHT / 2] for y in SLOT_Y])
     slot_of = np.arange(3)
-    xy = np.array([[SLOT_X, y] for y in SLOT_Y])
-    pos = np.column_stack([xy, np.full(3, z_rest)])
     f = t * FPS
     if f < COVERED_FRAME:
+        pos = slots.copy()
         s = np.clip((f - CUE_FRAMES) / LOWER_FRAMES, 0.0, 1.0)
-        pos[:, 2] = z_rest + HOVER * 0.5 * (1 + math.cos(math.pi * s))
+        pos[:, 2] += HOVER * 0.5 * (1 + math.cos(math.pi * s))
         return pos, slot_of
+    moving: dict[int, np.ndarray] = {}
     for k, (a, b) in enumerate(pairs):
-        start = COVERED_FRAME + SWAP_FRAMES * k
-        s = float(np.clip((f - start) / SWAP_FRAMES, 0.0, 1.0))
+        s = float(np.clip((f - COVERED_FRAME - SWAP_FRAMES * k) / SWAP_FRAMES, 0.0, 1.0))
         if s <= 0.0:
             break
-        ca, cb = int(np.where(slot_of == a)[0][0]), int(np.where(slot_of == b)[0][0])
+        ca, cb = int(np.flatnonzero(slot_of == a)[0]), int(np.flatnonzero(slot_of == b)[0])
         if s >= 1.0:
             slot_of[ca], slot_of[cb] = b, a
             continue
-        pa, pb = xy[a], xy[b]
-        mid, half = (pa + pb) / 2, (pa - pb) / 2
+        mid, half = (slots[a] + slots[b]) / 2, (slots[a] - slots[b]) / 2
         ang = math.pi * s
         front = 1.0 if SLOT_Y[b] < SLOT_Y[a] else -1.0  # the cup moving right (-y) passes in front (+x)
-        pos[ca, :2] = mid + half * math.cos(ang) + [front * ARC_DEPTH * math.sin(ang), 0.0]
-        pos[cb, :2] = mid - half * math.cos(ang) - [front * ARC_DEPTH * math.sin(ang), 0.0]
+        bow = np.array([front * ARC_DEPTH * math.sin(ang), 0.0, 0.0])
+        moving = {ca: mid + half * math.cos(ang) + bow, cb: mid - half * math.cos(ang) - bow}
         break
-    for c in range(3):  # cups not mid-swap sit on their slot
-        if not np.any(pos[c, :2] != xy[slot_of[c]]):
-            pos[c, :2] = xy[slot_of[c]]
+    pos = slots[slot_of].copy()
+    for c, p in moving.items():
+        pos[c] = p
     return pos, slot_of
 
 
