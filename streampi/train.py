@@ -30,6 +30,7 @@ from streampi.data.batches import BatchBuilder, select_episodes
 from streampi.data.framecache import FrameCache
 from streampi.data.lerobot import LeRobotDataset
 from streampi.data.sampler import SamplerConfig, StreamSampler
+from streampi.types import CAMERAS
 
 
 @dataclass(frozen=True)
@@ -141,17 +142,18 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     if cfg.batch_size % dist.world:
         raise ValueError(f"batch_size {cfg.batch_size} is not divisible by {dist.world} ranks")
 
+    torch.manual_seed(cfg.seed)  # same initial weights on every rank
+    model = build_model(cfg).to(device)
+    cameras = CAMERAS[: model.config.num_views]  # the views a model with fewer than 3 takes
     ds = LeRobotDataset(cfg.dataset)
     if dist.main:
-        FrameCache.build(ds, progress=progress)
+        FrameCache.build(ds, cameras=cameras, progress=progress)
     dist.barrier()
-    cache = FrameCache.build(ds)
+    cache = FrameCache.build(ds, cameras=cameras)
     episodes = select_episodes(ds, cfg.where)
     val_eps = episodes[len(episodes) - cfg.val_episodes :] if cfg.val_episodes else np.array([], np.int64)
     train_eps = episodes[: len(episodes) - cfg.val_episodes]
 
-    torch.manual_seed(cfg.seed)  # same initial weights on every rank
-    model = build_model(cfg).to(device)
     start_step = 0
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.95))
     builder = BatchBuilder(ds, cache, model.config)

@@ -1,0 +1,107 @@
+"""Collecting experiment results into ``docs/results/``: one JSON, one markdown table, PNG plots.
+
+    python -m streampi.experiments report --name shell_game_t1_vs_t5 \
+        --eval runs/sg_t1/final/eval_T1.json runs/sg_t5/final/eval_T5_sliding.json ... \
+        --train-log runs/sg_t1/train_log.jsonl runs/sg_t5/train_log.jsonl
+
+The training and evaluation commands themselves are in ``scripts/exp_*.sh`` (one per experiment).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from streampi.bench.report import RESULTS_DIR, format_table, machine
+
+
+def _label(r: dict) -> str:
+    c = r["config"]
+    train = json.loads((Path(c["checkpoint"]) / "config.json").read_text()).get("extra", {}).get("train", {})
+    jit = " jitter" if c["jitter"] else ""
+    return f"train T={train.get('frames', '?')} → eval T={c['frames']} {c['cache']}{jit}"
+
+
+def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    results = [json.loads(p.read_text()) for p in evals]
+    rows, cells = [], []
+    swap_keys = sorted({k for r in results for k in r["by_swaps"]})
+    for r in results:
+        lo, hi = r["wilson95"]
+        label = _label(r)
+        per_swap = [f"{100 * r['by_swaps'][k]['rate']:.0f} % ({r['by_swaps'][k]['episodes']})" if k in r["by_swaps"] else "–" for k in swap_keys]
+        rows.append([label, f"{r['successes']}/{r['episodes']}", f"{100 * r['success_rate']:.1f} %", f"{100 * lo:.0f}–{100 * hi:.0f} %", *per_swap,
+                     f"{1000 * r['mean_policy_step_s']:.0f} ms"])
+        cells.append({"label": label, "command": r.get("command"), "successes": r["successes"], "episodes": r["episodes"],
+                      "success_rate": r["success_rate"], "wilson95": r["wilson95"], "by_swaps": r["by_swaps"],
+                      "seeds": [r["config"]["seed"], r["config"]["seed"] + r["episodes"] - 1], "wall_s": r["wall_s"]})
+    headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "policy step"]
+    table = format_table(headers, rows)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    ax = axes[0]
+    rates = [100 * c["success_rate"] for c in cells]
+    err = [[100 * (c["success_rate"] - c["wilson95"][0]) for c in cells], [100 * (c["wilson95"][1] - c["success_rate"]) for c in cells]]
+    ax.bar(range(len(cells)), rates, yerr=err, capsize=4, color="#4a78c2")
+    ax.axhline(100 / 3, color="grey", ls="--", lw=1, label="chance (1/3)")
+    ax.set_xticks(range(len(cells)), [c["label"].replace(" → ", "\n") for c in cells], fontsize=7)
+    ax.set_ylabel("success rate [%] (95 % Wilson)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    train = []
+    for p in train_logs:
+        recs = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
+        cfg = json.loads((p.parent / "final" / "config.json").read_text())["extra"]["train"] if (p.parent / "final").exists() else {}
+        label = f"T={cfg.get('frames', '?')}"
+        ax.plot([r["step"] for r in recs], [r["loss"] for r in recs], alpha=0.5, label=f"{label} train")
+        val = [r for r in recs if "val_loss" in r]
+        if val:
+            ax.plot([r["step"] for r in val], [r["val_loss"] for r in val], "o-", label=f"{label} held-out")
+        train.append({"log": str(p), "config": cfg, "final_loss": recs[-1]["loss"] if recs else None,
+                      "val_loss": [(r["step"], r["val_loss"]) for r in val], "train_wall_s": cfg.get("train_wall_s")})
+    ax.set_xlabel("step")
+    ax.set_ylabel("flow-matching loss")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    png = out_dir / f"{name}.png"
+    fig.savefig(png, dpi=110)
+
+    doc = {"experiment": name, "machine": machine(), "cells": cells, "training": train, "notes": notes, "table": table}
+    (out_dir / f"{name}.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    md = [f"# {name}", "", notes, "", table, "", f"![results]({png.name})", "", "## Commands", ""]
+    md += [f"- `{c['command']}` (seeds {c['seeds'][0]}..{c['seeds'][1]}, {c['wall_s']} s)" for c in cells]
+    md += ["", "## Training", ""]
+    md += [f"- {t['log']}: final train loss {t['final_loss']:.4f}, held-out {t['val_loss'][-1][1] if t['val_loss'] else 'n/a'}, "
+           f"wall {t['train_wall_s']} s, config `{json.dumps({k: t['config'].get(k) for k in ('frames', 'steps', 'batch_size', 'lr', 'seed', 'interval', 'mask', 'overrides')})}`"
+           for t in train]
+    (out_dir / f"{name}.md").write_text("\n".join(md) + "\n")
+    print(table)
+    return out_dir / f"{name}.md"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("report")
+    r.add_argument("--name", required=True)
+    r.add_argument("--eval", nargs="+", type=Path, required=True)
+    r.add_argument("--train-log", nargs="*", type=Path, default=[])
+    r.add_argument("--notes", default="")
+    r.add_argument("--notes-file", type=Path, default=None)
+    r.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    args = ap.parse_args(argv)
+    notes = args.notes_file.read_text() if args.notes_file else args.notes
+    print(report(args.name, args.eval, args.train_log, notes, args.out_dir))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
