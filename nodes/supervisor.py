@@ -20,6 +20,8 @@ Stack file (TOML):
     restart = "on-failure"             # "no" | "on-failure" | "always"
     max_restarts = 5
     backoff = 0.5                      # first restart delay [s], doubled each time, capped at 10 s
+    health_timeout = 0.0               # > 0: kill (then restart) a node whose heartbeat stopped this long
+    startup_timeout = 60.0             #   ... or that sent none this long after its start
     env = { OMP_NUM_THREADS = "1" }
 """
 from __future__ import annotations
@@ -60,6 +62,8 @@ class NodeSpec:
     max_restarts: int = 5
     backoff: float = 0.5
     env: dict[str, str] = field(default_factory=dict)
+    health_timeout: float = 0.0  # > 0: a running node silent (no heartbeat) this long is killed -> restart
+    startup_timeout: float = 60.0  # with health_timeout: time allowed until the first heartbeat
 
     def __post_init__(self) -> None:
         if self.restart not in ("no", "on-failure", "always"):
@@ -132,6 +136,7 @@ class Child:
         self.alive = False  # liveliness token seen
         self.heartbeat: M.Status | None = None
         self.heartbeat_at = 0.0
+        self.unhealthy_kills = 0
 
     @property
     def pid(self) -> int | None:
@@ -223,9 +228,31 @@ class Supervisor:
             child.state, child.next_start = "backoff", time.monotonic() + delay
             log.warning("%s exited (rc %s); restart in %.1f s", child.spec.name, rc, delay)
 
+    def _check_health(self, child: Child) -> None:
+        """A process that runs but stopped answering (hung, stopped) is killed; _reap restarts it."""
+        spec = child.spec
+        if spec.health_timeout <= 0 or child.state != "running" or child.proc is None:
+            return
+        t = time.monotonic()
+        with self._lock:
+            last = child.heartbeat_at if child.heartbeat is not None else None
+        if last is not None and last >= child.started_at:
+            silent, limit = t - last, spec.health_timeout
+        else:
+            silent, limit = t - child.started_at, spec.startup_timeout
+        if silent > limit:
+            log.error("%s sent no heartbeat for %.1f s: killing it", spec.name, silent)
+            child.unhealthy_kills += 1
+            _signal_group(child.proc, signal.SIGKILL)
+            try:
+                child.proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                pass
+
     def step(self) -> None:
-        """One supervision pass: reap exits, start due restarts."""
+        """One supervision pass: health checks, reap exits, start due restarts."""
         for child in self.children:
+            self._check_health(child)
             self._reap(child)
             if child.state == "backoff" and time.monotonic() >= child.next_start and not self.stop_event.is_set():
                 child.restarts += 1
@@ -273,7 +300,7 @@ class Supervisor:
                 rows.append({
                     "name": c.spec.name, "type": c.spec.type, "pid": c.pid, "process": c.state,
                     "alive": c.alive, "health": (hb.state if fresh else ("no heartbeat" if c.alive else "down")),
-                    "restarts": c.restarts, "last_rc": c.last_rc,
+                    "restarts": c.restarts, "last_rc": c.last_rc, "unhealthy_kills": c.unhealthy_kills,
                     "uptime": round(now - c.started_at, 1) if c.state == "running" else 0.0,
                     "rejected": rejected,
                 })

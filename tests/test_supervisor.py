@@ -119,3 +119,24 @@ def test_children_die_with_a_killed_supervisor(tmp_path):
         assert wait_for(lambda: not pid_alive(pid), 10), "camera node orphaned"
     finally:
         stack.stop()
+
+
+@pytest.mark.stack
+def test_a_hung_node_is_killed_by_the_health_check_and_restarted(tmp_path):
+    toml = """
+robot = "hungtest"
+[[node]]
+name = "cam"
+type = "camera"
+args = ["--width", "32", "--height", "32", "--fps", "10"]
+backoff = 0.2
+health_timeout = 2.0
+"""
+    with LaunchedStack(toml, tmp_path) as stack:
+        assert wait_for(lambda: stack.node("cam").get("health") == "ok", 60), stack.logs()
+        pid = stack.node("cam")["pid"]
+        os.kill(pid, signal.SIGSTOP)  # alive as a process, silent as a node
+        assert wait_for(lambda: stack.node("cam").get("unhealthy_kills") == 1, 20), stack.status()
+        assert wait_for(lambda: stack.node("cam").get("restarts") == 1 and stack.node("cam")["pid"] != pid, 20)
+        assert wait_for(lambda: stack.node("cam").get("health") == "ok", 60), stack.logs()
+        assert not pid_alive(pid)
