@@ -1,0 +1,162 @@
+"""``streampi bench executor``: ChunkExecutor compute time per tick and 200 Hz loop jitter.
+
+1. Compute: ticks as fast as possible while 30 Hz chunks (H=50) stream in every 0.1 s, in closed
+   loop with an ideal arm; per-tick and per-submit wall time (submit with and without the
+   collision check).
+2. Real time: a fixed-rate loop doing real ticks, for each sleep strategy:
+   ``sleep`` = time.sleep() until the deadline; ``sleep+spin`` = sleep until ``spin`` seconds
+   before it, then busy-wait (the OS wakes a sleeper up to ~1 ms late; the spin absorbs that).
+   Period error = |actual period - nominal|; lateness = how far after its deadline a tick began.
+   Deadlines advance by whole periods (no drift); a tick later than a full period is an overrun.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+from robot.executor import ChunkExecutor, ExecutorConfig
+from robot.piper import params
+from streampi.bench import report
+from streampi.types import ActionChunk
+
+HOME = np.tile(np.append(params.HOME_QPOS, 0.03), 2)
+
+
+def _wave(t: float) -> np.ndarray:
+    q = HOME.copy()
+    q[0] += 0.5 * np.sin(np.pi * t)
+    q[7 + 3] += 0.4 * np.sin(4.0 * t)
+    q[6] = 0.035 + 0.02 * np.sin(1.3 * t)
+    return q
+
+
+def _chunk(t_obs: float, horizon: int = 50, dt: float = 1 / 30) -> ActionChunk:
+    acts = np.stack([_wave(t_obs + i * dt) for i in range(horizon)]).astype(np.float32)
+    return ActionChunk(acts, t_obs, dt, source="bench")
+
+
+def _pct(x: list[float] | np.ndarray) -> dict[str, float]:
+    a = np.asarray(x, dtype=np.float64) * 1e3  # -> ms
+    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+def compute_time(ticks: int, hz: float) -> dict:
+    ex = ChunkExecutor(ExecutorConfig(control_hz=hz, check_collisions=False))
+    period = 1.0 / hz
+    q = ex.tick(0.0, _wave(0.0))
+    tick_s, submit_s = [], []
+    for k in range(1, ticks):
+        t = k * period
+        if k % int(round(0.1 * hz)) == 0:
+            c = _chunk(t - 0.05)
+            t0 = time.perf_counter()
+            ex.submit(c)
+            submit_s.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        q = ex.tick(t, q)
+        tick_s.append(time.perf_counter() - t0)
+    # submit including the arm-arm / arm-table check (Pinocchio + coal, every 2nd knot)
+    ex_c = ChunkExecutor(ExecutorConfig(control_hz=hz))
+    ex_c.tick(0.0, _wave(0.0))
+    coll_s = []
+    for i in range(20):
+        c = _chunk(0.0)
+        t0 = time.perf_counter()
+        ex_c.submit(c, now=0.0)
+        coll_s.append(time.perf_counter() - t0)
+    return {"tick": _pct(tick_s), "submit": _pct(submit_s), "submit_with_collision_check": _pct(coll_s),
+            "collision_check": ex_c.status()["collision_check"]}
+
+
+def realtime_loop(seconds: float, hz: float, strategy: str, spin: float) -> dict:
+    ex = ChunkExecutor(ExecutorConfig(control_hz=hz, check_collisions=False))
+    period = 1.0 / hz
+    t_start = time.monotonic()
+    q = ex.tick(t_start, _wave(0.0))
+    starts, work, late = [], [], []
+    overruns = 0
+    deadline = t_start + period
+    next_chunk = t_start + 0.1
+    n = int(seconds * hz)
+    for _ in range(n):
+        if strategy == "sleep":
+            dt = deadline - time.monotonic()
+            if dt > 0:
+                time.sleep(dt)
+        else:
+            dt = deadline - spin - time.monotonic()
+            if dt > 0:
+                time.sleep(dt)
+            while time.monotonic() < deadline:
+                pass
+        now = time.monotonic()
+        starts.append(now)
+        late.append(now - deadline)
+        if now >= next_chunk:  # a 10 Hz policy, 50 ms latency
+            ex.submit(_chunk(now - 0.05 - t_start), now=now)
+            next_chunk += 0.1
+        t0 = time.perf_counter()
+        q = ex.tick(now, q)
+        work.append(time.perf_counter() - t0)
+        deadline += period
+        if time.monotonic() > deadline:  # missed the next deadline entirely: skip it, keep the grid
+            overruns += 1
+            deadline += period * np.ceil((time.monotonic() - deadline) / period)
+    periods = np.diff(starts)
+    err = np.abs(periods - period)
+    out = {"strategy": strategy, "ticks": n, "period_error": _pct(err), "lateness": _pct(np.maximum(late, 0.0)),
+           "tick_work": _pct(work), "overruns": overruns, "mean_period_ms": float(periods.mean() * 1e3)}
+    if strategy != "sleep":
+        out["spin_ms"] = spin * 1e3
+    return out
+
+
+def _try_realtime_priority() -> str:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return "SCHED_FIFO 10"
+    except (AttributeError, PermissionError, OSError) as e:
+        return f"default (SCHED_FIFO refused: {e.__class__.__name__})"
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="streampi bench executor", description=__doc__.split("\n")[0])
+    ap.add_argument("--hz", type=float, default=200.0)
+    ap.add_argument("--seconds", type=float, default=10.0, help="per real-time strategy")
+    ap.add_argument("--ticks", type=int, default=4000, help="compute-time ticks")
+    ap.add_argument("--spin", type=float, default=0.0015, help="busy-wait this long before each deadline [s]")
+    ap.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO (needs privileges)")
+    ap.add_argument("--out", default=None, help="results directory (default docs/results)")
+    args = ap.parse_args(argv)
+
+    sched = _try_realtime_priority() if args.realtime else "default"
+    comp = compute_time(args.ticks, args.hz)
+    loops = [realtime_loop(args.seconds, args.hz, s, args.spin) for s in ("sleep", "sleep+spin")]
+    load = os.getloadavg()
+    rows = [
+        ["tick compute", f"{comp['tick']['p50_ms']:.3f}", f"{comp['tick']['p99_ms']:.3f}", f"{comp['tick']['max_ms']:.3f}", ""],
+        ["submit (H=50)", f"{comp['submit']['p50_ms']:.3f}", f"{comp['submit']['p99_ms']:.3f}", f"{comp['submit']['max_ms']:.3f}", ""],
+        ["submit + collision check", f"{comp['submit_with_collision_check']['p50_ms']:.3f}",
+         f"{comp['submit_with_collision_check']['p99_ms']:.3f}", f"{comp['submit_with_collision_check']['max_ms']:.3f}", ""],
+    ]
+    for lp in loops:
+        pe = lp["period_error"]
+        rows.append([f"{args.hz:.0f} Hz period error, {lp['strategy']}", f"{pe['p50_ms']:.3f}", f"{pe['p99_ms']:.3f}",
+                     f"{pe['max_ms']:.3f}", f"overruns {lp['overruns']}/{lp['ticks']}"])
+    table = report.format_table(["what [ms]", "p50", "p99", "max", "note"], rows)
+    table += f"\n\nscheduler: {sched}; load average during the run: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (2-core machine shared with other jobs)"
+    best = min(lp["period_error"]["p99_ms"] for lp in loops)
+    table += f"\ntarget p99 period error <= 1 ms: {'met' if best <= 1.0 else 'NOT met'} (best p99 {best:.3f} ms)"
+    payload = {"hz": args.hz, "scheduler": sched, "loadavg": list(load), "compute": comp, "loops": loops,
+               "target_p99_period_error_ms": 1.0, "target_met": best <= 1.0}
+    command = "streampi bench executor " + " ".join(argv)
+    report.write("executor", payload, table, command.strip(), out_dir=args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
