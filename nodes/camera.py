@@ -8,6 +8,7 @@ on the same ``camera/<name>/image`` keys the simulator's cameras use.
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +94,11 @@ def main(argv: list[str]) -> int:
     if args.source == "pattern":
         sources = {c: Pattern(args.width, args.height, c) for c in cameras}
     else:
-        cap = Capture(args.source, args.width, args.height)
+        try:
+            cap = Capture(args.source, args.width, args.height)
+        except RuntimeError as e:
+            logging.getLogger("streampi.camera").error("%s", e)
+            return 1
         sources = {c: cap for c in cameras}  # one device fanned out to several keys
     node = Node.from_args(MANIFEST, args)
     node.install_signal_handlers()

@@ -1,0 +1,141 @@
+"""Policy node stepping rules, in one process over a real Zenoh router: a step every δ frames of
+the clock camera, δ drawn from U{a..b}, skipped and reported when a camera is stale, instruction
+precedence, cache reset. The runner here only records what the node hands it (the StreamPolicy
+and expert runners are exercised by the stack tests)."""
+import argparse
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from nodes import messages as M
+from nodes.node import Node, zenoh_config
+from nodes.policy import MANIFEST, PolicyNode, Runner, parse, parse_delta
+from nodes.probe import Probe, free_port
+from streampi.types import CAMERAS, ActionChunk
+
+
+class Recorder(Runner):
+    label = "recorder"
+
+    def __init__(self):
+        self.observations, self.resets = [], 0
+
+    def step(self, obs, world):
+        self.observations.append(obs)
+        return ActionChunk(np.zeros((4, 14), np.float32), obs.timestamp)
+
+    def reset(self):
+        self.resets += 1
+
+    def cache_status(self):
+        return {"policy": self.label, "frames": 1, "capacity": 1, "entries": []}
+
+
+@pytest.fixture
+def setup():
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(zenoh_config(None, [], [ep], "router"))
+    node = Node(MANIFEST, robot="poltest", connect=[ep], heartbeat=False)
+    yield node, ep
+    node.close()
+    router.close()
+
+
+def _args(*extra):
+    return parse(["--stale", "0.5", *extra])
+
+
+def _frame(pn, seq, cams=CAMERAS, stamp=None):
+    img = np.full((8, 8, 3), seq % 255, np.uint8)
+    for c in cams:
+        pn.on_image(M.Image.from_array(c, img, time.monotonic() if stamp is None else stamp, seq))
+
+
+def _state(pn):
+    for arm in ("left", "right"):
+        pn.on_state(M.JointState(arm, 0.0, np.zeros(7, np.float32)))
+
+
+def test_delta_parsing():
+    assert parse_delta("5") == (5, 5) and parse_delta("3-7") == (3, 7)
+    for bad in ("0", "7-3", "x"):
+        with pytest.raises((argparse.ArgumentTypeError, ValueError)):
+            parse_delta(bad)
+
+
+def test_steps_every_delta_frames_and_publishes_chunks(setup):
+    node, ep = setup
+    rec = Recorder()
+    pn = PolicyNode(node, rec, _args("--delta", "3"))
+    with Probe("poltest", ep) as p:
+        p.watch("chunk")
+        p.watch("cache_status")
+        time.sleep(0.5)
+        _state(pn)
+        for seq in range(9):
+            _frame(pn, seq)
+            if pn._wake.is_set():
+                pn._wake.clear()
+                assert pn.step_once()
+        assert len(rec.observations) == 3
+        assert [o.images["front"][0, 0, 0] for o in rec.observations] == [2, 5, 8]  # the newest frame
+        assert p.wait_for(lambda: p.count("chunk") == 3 and p.count("cache_status") >= 3, 10)
+        assert [m.seq for m in p.messages("chunk")] == [0, 1, 2]
+
+
+def test_random_delta_stays_in_range(setup):
+    node, _ = setup
+    pn = PolicyNode(node, Recorder(), _args("--delta", "3-7"))
+    draws = {pn._draw_delta() for _ in range(300)}
+    assert draws == {3, 4, 5, 6, 7}
+
+
+def test_stale_or_missing_camera_skips_and_reports(setup):
+    node, _ = setup
+    rec = Recorder()
+    pn = PolicyNode(node, rec, _args("--delta", "1"))
+    _state(pn)
+    _frame(pn, 0, cams=("front", "left_wrist"))  # right_wrist never sent
+    assert not pn.step_once() and "right_wrist" in pn.last_skip and pn.node.state.startswith("waiting")
+    _frame(pn, 1)
+    pn.images["left_wrist"] = (pn.images["left_wrist"][0], time.monotonic() - 2.0)  # arrived 2 s ago
+    assert not pn.step_once() and "left_wrist stale" in pn.last_skip
+    assert node.counters()["skipped_steps"] == 2 and not rec.observations
+    _frame(pn, 2)
+    assert pn.step_once() and pn.node.state == "ok" and pn.last_skip == ""
+
+
+def test_observation_uses_oldest_stamp_and_instruction_precedence(setup):
+    node, _ = setup
+    rec = Recorder()
+    pn = PolicyNode(node, rec, _args("--delta", "1", "--instruction", "default text"))
+    _state(pn)
+    t = time.monotonic()
+    for i, c in enumerate(CAMERAS):
+        pn.on_image(M.Image.from_array(c, np.zeros((8, 8, 3), np.uint8), t - 0.01 * i, 0))
+    assert pn.step_once() and rec.observations[-1].instruction == "default text"
+    assert rec.observations[-1].timestamp == pytest.approx(t - 0.02)
+    pn.on_instruction(M.Instruction("task text", 0.0, "sim"))
+    pn.step_once()
+    assert rec.observations[-1].instruction == "task text"
+    pn.on_instruction(M.Instruction("operator text", 0.0))
+    pn.on_instruction(M.Instruction("task text", 0.0, "sim"))  # the sim's republish does not override
+    pn.step_once()
+    assert rec.observations[-1].instruction == "operator text"
+    pn.on_instruction(M.Instruction("", 0.0))
+    pn.step_once()
+    assert rec.observations[-1].instruction == "task text"
+
+
+def test_cache_reset_reaches_the_runner_before_the_next_step(setup):
+    node, _ = setup
+    rec = Recorder()
+    pn = PolicyNode(node, rec, _args("--delta", "1"))
+    _state(pn)
+    _frame(pn, 0)
+    pn.on_cache_reset(M.CacheReset(0.0, "test"))
+    assert rec.resets == 0
+    pn.step_once()
+    assert rec.resets == 1 and len(rec.observations) == 1
