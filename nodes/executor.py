@@ -51,6 +51,7 @@ class ExecutorNode:
         self._state = np.full(STATE_DIM, np.nan)
         self._state_at = {a: -1.0 for a in ARMS}
         self._restart = False
+        self._chunk_ref: tuple[int, float] | None = None  # (policy seq, obs stamp) of the newest accepted chunk
         self.cmd_pubs = {a: node.publisher("arm_command", express=True, arm=a) for a in ARMS}
         self.status_pub = node.publisher("executor_status")
         node.subscribe("chunk", self.on_chunk)
@@ -62,6 +63,9 @@ class ExecutorNode:
     def on_chunk(self, msg: M.Chunk) -> None:
         accepted = self.executor.submit(msg.to_chunk(), now=now())
         self.node.count("chunks_accepted" if accepted else "chunks_refused")
+        if accepted:  # set after submit returns: a tick that reads it already plans with this chunk
+            with self._lock:
+                self._chunk_ref = (msg.seq, msg.timestamp)
 
     def on_state(self, msg: M.JointState) -> None:
         with self._lock:
@@ -99,6 +103,9 @@ class ExecutorNode:
             else:
                 with self._lock:
                     restart, self._restart = self._restart, False
+                    if restart:
+                        self._chunk_ref = None
+                    ref = self._chunk_ref
                 if restart:  # the sim reset the arms: start over from where they are now
                     old = self.executor
                     self.executor = ChunkExecutor(self.config)
@@ -106,8 +113,10 @@ class ExecutorNode:
                         self.executor.estop("kept across an episode reset")
                 t = now()
                 cmd = self.executor.tick(t, q)
+                ref_seq, ref_stamp = ref if ref is not None else (None, None)
                 for arm in ARMS:
-                    self.cmd_pubs[arm].put(M.JointCommand(arm, t, cmd[arm_slice(arm)].astype(np.float32), seq))
+                    self.cmd_pubs[arm].put(M.JointCommand(arm, t, cmd[arm_slice(arm)].astype(np.float32), seq,
+                                                          chunk_seq=ref_seq, chunk_stamp=ref_stamp))
                 seq += 1
                 if t - last_status >= 0.1:  # status() copies the plan ahead: not every tick
                     last_status = t

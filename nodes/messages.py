@@ -278,15 +278,23 @@ class JointCommand(Message):
     position: np.ndarray  # (7,) float32
     seq: int = 0
     source: str = "executor"
+    # Which chunk the command came from (optional, for latency accounting, e.g. `streampi bench e2e`):
+    # the policy seq and observation capture time of the newest chunk in the executor's plan.
+    chunk_seq: int | None = None
+    chunk_stamp: float | None = None
 
     def _body(self) -> dict:
-        return {"arm": self.arm, "timestamp": float(self.timestamp), "seq": int(self.seq), "source": self.source,
-                "position": _pack_array(np.asarray(self.position, np.float32))}
+        b = {"arm": self.arm, "timestamp": float(self.timestamp), "seq": int(self.seq), "source": self.source,
+             "position": _pack_array(np.asarray(self.position, np.float32))}
+        if self.chunk_seq is not None:
+            b["chunk_seq"], b["chunk_stamp"] = int(self.chunk_seq), float(self.chunk_stamp)
+        return b
 
     @classmethod
     def _from_body(cls, b: dict) -> "JointCommand":
         return cls(_choice(b, "arm", ARMS), _num(b, "timestamp"), _array(b, "position", (ARM_DIM,)),
-                   _int(b, "seq"), _str(b, "source", 64))
+                   _int(b, "seq"), _str(b, "source", 64), _int(b, "chunk_seq", optional=True),
+                   _num(b, "chunk_stamp", optional=True))
 
 
 @dataclass(frozen=True)
