@@ -1,0 +1,1 @@
+"""Weight importers from other projects' checkpoint layouts onto StreamPI's parameter names."""
