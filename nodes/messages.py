@@ -147,13 +147,11 @@ def _dict(body: dict, name: str) -> dict:
 
 def _frames(body: dict, name: str) -> tuple[CachedFrame, ...]:
     v = _get(body, name, list)
-    out = []
-    for e in v:
-        if not (isinstance(e, list) and len(e) == 2 and isinstance(e[0], int) and isinstance(e[1], (int, float))
-                and not isinstance(e[0], bool) and math.isfinite(e[1])):
-            raise DecodeError(f"{name}: entries must be [seq, timestamp]")
-        out.append(CachedFrame(int(e[0]), float(e[1])))
-    return tuple(out)
+    if not all(type(e) is list and len(e) == 2 and type(e[0]) is int and type(e[1]) in (int, float) for e in v):
+        raise DecodeError(f"{name}: entries must be [seq, timestamp]")
+    if not all(math.isfinite(e[1]) for e in v):
+        raise DecodeError(f"{name}: non-finite timestamp")
+    return tuple(CachedFrame(e[0], float(e[1])) for e in v)
 
 
 def _pack_frames(frames) -> list:

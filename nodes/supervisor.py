@@ -27,6 +27,7 @@ Stack file (TOML):
 from __future__ import annotations
 
 import argparse
+import collections
 import ctypes
 import json
 import logging
@@ -152,6 +153,7 @@ class Supervisor:
         self.stop_event = threading.Event()
         self.table = sys.stdout.isatty() if table is None else table
         self.session = None
+        self.events: collections.deque[str] = collections.deque(maxlen=8)  # shown under the table
         self._subs: list[Any] = []
         self._lock = threading.Lock()
         spec.log_dir.mkdir(parents=True, exist_ok=True)
@@ -164,7 +166,8 @@ class Supervisor:
             cfg.insert_json5("connect/exit_on_failure", "false")  # remote routers may come later
         else:
             cfg = zenoh_config(self.spec.zenoh_config, self.spec.router_connect or None)
-        self.session = open_session(cfg, wait=10.0, stop=self.stop_event, log=log)
+        # a router that cannot listen fails at once; clients wait a little for remote routers
+        self.session = open_session(cfg, wait=0.0 if self.spec.router else 10.0, stop=self.stop_event, log=log)
         self._subs.append(watch_alive(self.session, self.keys, self._on_alive))
         self._subs.append(self.session.declare_subscriber(f"{self.keys.prefix}/status/*", self._on_status))
 
@@ -316,10 +319,13 @@ class Supervisor:
     def _render(self, rows: list[dict[str, Any]]) -> str:
         head = f"StreamPI stack  robot={self.spec.robot}  router={','.join(self.spec.router_listen)}  " \
                f"logs={self.spec.log_dir}  (Ctrl-C stops)"
-        cols = ("name", "pid", "process", "alive", "health", "restarts", "uptime", "rejected")
-        lines = [head, "  ".join(f"{c:<12}" for c in cols)]
+        cols = {"name": 16, "pid": 8, "process": 9, "alive": 6, "health": 30, "restarts": 9, "uptime": 8,
+                "rejected": 8}
+        lines = [head, "", " ".join(f"{c:<{w}}" for c, w in cols.items())]
         for r in rows:
-            lines.append("  ".join(f"{str(r[c]):<12}" for c in cols))
+            lines.append(" ".join(f"{str(r[c])[:w]:<{w}}" for c, w in cols.items()))
+        if self.events:
+            lines += ["", "recent events:"] + [f"  {e}" for e in self.events]
         return "\n".join(lines)
 
     # -- main loop
@@ -328,7 +334,12 @@ class Supervisor:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: self.stop_event.set())
         try:
-            self._open()
+            try:
+                self._open()
+            except ConnectionError as e:
+                where = ", ".join(self.spec.router_listen) if self.spec.router else ", ".join(self.spec.router_connect)
+                log.error("%s (%s: is another stack running there? pick another with --router-listen)", e, where)
+                return 1
             for child in self.children:
                 if self.stop_event.is_set():
                     break
@@ -376,7 +387,6 @@ def main(argv: list[str]) -> int:
     p.add_argument("--table", action=argparse.BooleanOptionalAction, default=None,
                    help="live status table (default: when stdout is a terminal)")
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s supervisor %(levelname)s %(message)s")
     try:
         spec = load(args.stack, robot=args.robot, log_dir=args.log_dir, router_listen=args.router_listen,
                     router_connect=args.router_connect)
@@ -386,4 +396,21 @@ def main(argv: list[str]) -> int:
     if args.only:
         keep = set(args.only.split(","))
         spec.nodes = [n for n in spec.nodes if n.name in keep]
-    return Supervisor(spec, table=args.table).run()
+    sup = Supervisor(spec, table=args.table)
+    fmt = "%(asctime)s supervisor %(levelname)s %(message)s"
+    handlers: list[logging.Handler] = [logging.FileHandler(spec.log_dir / "supervisor.log")]
+    if sup.table:  # the table owns the terminal; events show under it
+        handlers.append(_EventHandler(sup.events))
+    else:
+        handlers.append(logging.StreamHandler())
+    logging.basicConfig(level=logging.INFO, format=fmt, handlers=handlers, force=True)
+    return sup.run()
+
+
+class _EventHandler(logging.Handler):
+    def __init__(self, events: collections.deque) -> None:
+        super().__init__(logging.INFO)
+        self.events = events
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.events.append(f"{time.strftime('%H:%M:%S')} {record.levelname.lower()}: {record.getMessage()}")

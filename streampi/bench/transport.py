@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import struct
 import subprocess
@@ -134,37 +135,40 @@ def run(count: int, hz: float, size: int, shm: bool, quality: int, topology: str
             pubs[key] = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
         return pubs[key]
 
+    def message_blobs(case: str, seq: int, stamp: float, jpeg: dict | None) -> dict[str, bytes]:
+        """Encoded messages of one time step, stamped ``stamp`` (taken before encoding)."""
+        if case == "chunk":
+            return {"c": M.Chunk.from_chunk(chunk, seq, sent=stamp).encode()}
+        if jpeg is None:
+            frame = frames[seq % len(frames)]
+            return {c: M.Image.from_array(c, frame[c], stamp, seq).encode() for c in CAMERAS}
+        return {c: M.Image(c, stamp, seq, im.width, im.height, "jpeg", im.data).encode() for c, im in jpeg.items()}
+
+    # Raw and message layers alternate message by message (the order flips every step), so both see
+    # the same machine load; raw Zenoh gets payloads of exactly the message sizes.
     period = 1.0 / hz
     for case in CASES:
-        for layer in ("raw", "msg"):
-            # Payload templates are built once: raw Zenoh gets bytes of the same size as our message.
-            for seq in range(count + 10):  # the first 10 are warm-up, dropped by the receiver-side trim
+        for seq in range(count + 10):  # the first 10 are warm-up, dropped below
+            jpeg = None
+            if case == "frame_jpeg":  # JPEG encoding is the camera's cost, measured apart from transport
                 frame = frames[seq % len(frames)]
+                t = time.perf_counter()
+                jpeg = {c: M.Image.from_array(c, frame[c], 0.0, seq, quality) for c in CAMERAS}
+                jpeg_cost["encode"].append((time.perf_counter() - t) / len(CAMERAS))
+                t = time.perf_counter()
+                jpeg[CAMERAS[0]].to_array()
+                jpeg_cost["decode"].append(time.perf_counter() - t)
+            sizes = {k: len(b) for k, b in message_blobs(case, seq, 0.0, jpeg).items()}
+            fill = {k: bytes(n - 16) for k, n in sizes.items()}
+            for layer in (("raw", "msg") if seq % 2 == 0 else ("msg", "raw")):
                 stamp = time.monotonic()
-                if case == "chunk":
-                    blobs = {"c": M.Chunk.from_chunk(chunk, seq, sent=stamp).encode()}
-                else:
-                    q = quality if case == "frame_jpeg" else None
-                    if q is None:
-                        blobs = {c: M.Image.from_array(c, frame[c], stamp, seq).encode() for c in CAMERAS}
-                    else:
-                        # JPEG encoding is the camera's cost, measured apart from transport.
-                        t = time.perf_counter()
-                        imgs = {c: M.Image.from_array(c, frame[c], 0.0, seq, q) for c in CAMERAS}
-                        jpeg_cost["encode"].append((time.perf_counter() - t) / len(CAMERAS))
-                        t = time.perf_counter()
-                        imgs[CAMERAS[0]].to_array()
-                        jpeg_cost["decode"].append(time.perf_counter() - t)
-                        stamp = time.monotonic()
-                        blobs = {c: M.Image(c, stamp, seq, im.width, im.height, "jpeg", im.data).encode()
-                                 for c, im in imgs.items()}
-                if layer == "raw":  # same sizes, no schema: 16-byte (seq, stamp) header + filler
-                    fill = {k: bytes(len(b) - 16) for k, b in blobs.items()}
-                    stamp = time.monotonic()
+                if layer == "msg":
+                    blobs = message_blobs(case, seq, stamp, jpeg)
+                else:  # no schema: a 16-byte (seq, stamp) header + filler
                     blobs = {k: struct.pack("<qd", seq, stamp) + f for k, f in fill.items()}
                 for part, blob in blobs.items():
                     pub(f"bench/{layer}/{case}/{part}").put(blob)
-                time.sleep(period)
+                time.sleep(period / 2)
     time.sleep(0.5)
     session.put("bench_done", b"1")
     out, _ = child.communicate(timeout=60)
@@ -225,7 +229,10 @@ def main(argv: list[str]) -> int:
               f"latencies above): encode {jpeg['encode_per_image_p50']:.2f} ms, decode {jpeg['decode_per_image_p50']:.2f} ms"
               f"\nshared memory {'on' if not args.no_shm else 'off'}; sender and receiver in two processes, "
               f"{args.count} messages per row at {args.hz:g} Hz")
-    report.write("transport" + ("_noshm" if args.no_shm else ""), {"results": res, "count": args.count, "hz": args.hz},
+    load = os.getloadavg()
+    table += f"\nload average during the run (1/5/15 min): {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}"
+    report.write("transport" + ("_noshm" if args.no_shm else ""),
+                 {"results": res, "count": args.count, "hz": args.hz, "load_average": list(load)},
                  table, "streampi bench transport " + " ".join(argv), out_dir=args.out)
     return 0
 
