@@ -1,7 +1,5 @@
-"""`streampi bench transport` runs end to end (tiny counts) and writes every case; the timing
-targets themselves are reported by the benchmark, not asserted here."""
-import json
-
+"""The transport benchmark runs end to end (tiny counts) and reports every case; the timing
+targets themselves are reported by `streampi bench transport`, not asserted here."""
 import pytest
 
 from streampi.bench import transport
@@ -9,11 +7,11 @@ from streampi.bench import transport
 pytestmark = pytest.mark.stack
 
 
-def test_transport_bench_smoke(tmp_path, capsys):
-    assert transport.main(["--count", "15", "--hz", "100", "--size", "64", "--out", str(tmp_path)]) == 0
-    doc = json.loads((tmp_path / "transport.json").read_text())
-    res = doc["results"]["router"]
+def test_transport_bench_smoke():
+    res = {"router": transport.run(count=15, hz=100, size=64, shm=True, quality=90, topology="router")}
     for case in transport.CASES:
         for layer in ("raw", "msg"):
-            assert res[case][layer]["n"] > 0 and res[case][layer]["p50_ms"] > 0
-    assert "msg/raw p50" in capsys.readouterr().out and doc["command"].startswith("streampi bench transport")
+            assert res["router"][case][layer]["n"] > 0 and res["router"][case][layer]["p50_ms"] > 0
+    table = transport.summarize(res, 64, 90, True, 15, 100)
+    assert "msg/raw p50" in table and "frame_raw" in table
+    assert set(res["router"]["targets"]) == {"frame_p50_le_1ms", "msg_le_2x_raw"}

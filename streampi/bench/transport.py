@@ -195,6 +195,28 @@ def run(count: int, hz: float, size: int, shm: bool, quality: int, topology: str
     return results
 
 
+def summarize(res: dict, size: int, quality: int, shm: bool, count: int, hz: float) -> str:
+    """Adds the targets to ``res`` (per topology) and returns the printed table."""
+    from streampi.bench.report import format_table
+
+    rows = []
+    for topo, r_all in res.items():
+        for case in CASES:
+            r = r_all[case]
+            rows.append([topo, case, r["bytes"] or "~", r["raw"]["p50_ms"], r["raw"]["p99_ms"], r["msg"]["p50_ms"],
+                         r["msg"]["p99_ms"], r["ratio_p50"], r["raw"]["lost"] + r["msg"]["lost"]])
+        r_all["targets"] = {"frame_p50_le_1ms": r_all["frame_raw"]["msg"]["p50_ms"] <= 1.0,
+                            "msg_le_2x_raw": all(r_all[c]["ratio_p50"] <= 2.0 for c in CASES)}
+    jpeg = next(iter(res.values()))["jpeg_ms"]
+    table = format_table(["topology", "case", "bytes", "raw p50 ms", "raw p99 ms", "msg p50 ms", "msg p99 ms",
+                          "msg/raw p50", "lost"], rows)
+    return table + (
+        f"\n\nframe = 3 cameras x {size}x{size}x3; JPEG q{quality} per image (not in the latencies above): "
+        f"encode {jpeg['encode_per_image_p50']:.2f} ms, decode {jpeg['decode_per_image_p50']:.2f} ms"
+        f"\nshared memory {'on' if shm else 'off'}; sender and receiver in two processes, {count} messages per "
+        f"row and layer at {hz:g} Hz, raw and message layers interleaved")
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="streampi bench transport", description=__doc__.split("\n")[0])
     p.add_argument("--count", type=int, default=300, help="messages per case and layer")
@@ -212,23 +234,9 @@ def main(argv: list[str]) -> int:
         return receiver(args.receiver, not args.no_shm, args.mode)
     from streampi.bench import report
 
-    res, rows = {}, []
-    for topo in args.topology or ["router"]:
-        r_all = res[topo] = run(args.count, args.hz, args.size, not args.no_shm, args.jpeg_quality, topo)
-        for case in CASES:
-            r = r_all[case]
-            rows.append([topo, case, r["bytes"] or "~", r["raw"]["p50_ms"], r["raw"]["p99_ms"], r["msg"]["p50_ms"],
-                         r["msg"]["p99_ms"], r["ratio_p50"], r["raw"]["lost"] + r["msg"]["lost"]])
-        frame = r_all["frame_raw"]["msg"]["p50_ms"]
-        r_all["targets"] = {"frame_p50_le_1ms": frame <= 1.0,
-                            "msg_le_2x_raw": all(r_all[c]["ratio_p50"] <= 2.0 for c in CASES)}
-    jpeg = next(iter(res.values()))["jpeg_ms"]
-    table = report.format_table(["topology", "case", "bytes", "raw p50 ms", "raw p99 ms", "msg p50 ms",
-                                 "msg p99 ms", "msg/raw p50", "lost"], rows)
-    table += (f"\n\nframe = 3 cameras x {args.size}x{args.size}x3; JPEG q{args.jpeg_quality} per image (not in the "
-              f"latencies above): encode {jpeg['encode_per_image_p50']:.2f} ms, decode {jpeg['decode_per_image_p50']:.2f} ms"
-              f"\nshared memory {'on' if not args.no_shm else 'off'}; sender and receiver in two processes, "
-              f"{args.count} messages per row at {args.hz:g} Hz")
+    res = {topo: run(args.count, args.hz, args.size, not args.no_shm, args.jpeg_quality, topo)
+           for topo in args.topology or ["router"]}
+    table = summarize(res, args.size, args.jpeg_quality, not args.no_shm, args.count, args.hz)
     load = os.getloadavg()
     table += f"\nload average during the run (1/5/15 min): {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}"
     report.write("transport" + ("_noshm" if args.no_shm else ""),
