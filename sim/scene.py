@@ -173,7 +173,10 @@ class TwoArmSim:
 
     def close(self) -> None:
         for r in self._renderers.values():
-            r.close()
+            try:
+                r.close()
+            except Exception:  # noqa: BLE001 - EGL may refuse to make a context current while
+                pass  # others are alive (seen with several sims in one process); freeing is best effort
         self._renderers.clear()
 
     # --- poses (for tasks, experts and tests) -------------------------------------------------

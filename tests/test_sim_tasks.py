@@ -85,3 +85,17 @@ def test_expert_succeeds_and_hold_fails(env):
         assert run_episode(env, "expert"), (env.name, seed)
     env.seed = 0
     assert not run_episode(env, "hold")
+
+
+def test_expert_succeeds_when_replanned_every_5_frames(env):
+    """As a policy node runs it: a 50-step chunk every 5 frames, only the first 5 executed."""
+    env.reset(seed=1)
+    ex = env.expert()
+    ok = False
+    while not env.done:
+        if env.steps % 5 == 0:
+            chunk, k = ex.act(env.privileged(), 50), 0
+        env.advance(chunk[k])
+        k += 1
+        ok = ok or env.success()
+    assert ok, env.name

@@ -6,17 +6,19 @@ L, M, R are the robot's left, middle, right): see ``PATTERNS``. Chance = 1/3.
 
 Timeline at 30 Hz (frame f = t * 30; the cups are moved by a scripted game master, the arms hold
 the ready pose until the decision):
-  f 0-8    cups hover 9 cm above their slots, the ball is visible under one of them (the cue);
-  f 8-12   the cups come down and cover it; from f 12 on the ball is never visible;
+  f 0-9    cups hover 9 cm above their slots, the ball is visible under one of them (the cue);
+  f 9-12   the cups come down and cover it (at f 10 the ball is still in full view, the cup
+           6.8 cm above the table); from f 12 on the ball is never visible;
   f 12+7k  swap k (7 frames, 0.23 s): the two cups trade places along opposite arcs (the one moving
            to the robot's right passes in front), at constant angular speed so every in-between
            frame shows which pair moves;
   release  = f 12 + 7 * swaps: the game master lets go, the expert may use the answer from now on.
-Window coverage: at decision time a model must still see a cue frame (f <= 11) and one in-between
-frame of every swap. 1 swap: release at f 19, needs a span of >= 8 frames; 2 swaps: release at
-f 26, needs >= 15. A T=5 window at delta ~ U{3..7} spans 12-28 frames: it always covers 1-swap
-episodes and covers 2-swap ones whenever the four gaps add up to >= 15 (>= 97 %; always at delta=5,
-span 20). A single frame (T=1) at decision time sees three identical covered cups: chance.
+Window coverage: at decision time a model must still see a cue frame (f <= 10) and one in-between
+frame of every swap (a swap has 6 of them, so any gap <= 7 lands in it). 1 swap: release at f 19,
+needs a span of >= 9 frames; 2 swaps: release at f 26, needs >= 16. A T=5 window at
+delta ~ U{3..7} spans 12-28 frames: it always covers 1-swap episodes and covers 2-swap ones when
+the four gaps add up to >= 16 (94.4 % of draws; always at a fixed delta = 5, span 20). A single
+frame (T=1) at decision time sees three identical covered cups: chance.
 
 Hidden-state hygiene: cups are identical and opaque, the ball does not collide with anything (it
 is a mocap marker the game master keeps under its cup, so it cannot push a cup), the arms hold
@@ -48,8 +50,8 @@ BALL_RADIUS = 0.018
 HOVER = 0.09  # cup bottom height while the ball is shown [m]
 ARC_DEPTH = 0.075  # how far the swapping cups move towards / away from the robot [m]
 FPS = 30.0
-CUE_FRAMES = 8
-LOWER_FRAMES = 4
+CUE_FRAMES = 9
+LOWER_FRAMES = 3
 SWAP_FRAMES = 7
 COVERED_FRAME = CUE_FRAMES + LOWER_FRAMES
 
