@@ -6,6 +6,7 @@ was interrupted) is rebuilt.
 """
 from __future__ import annotations
 
+import fcntl
 import json
 from pathlib import Path
 from typing import Iterable
@@ -40,20 +41,26 @@ class FrameCache:
         if unknown:
             raise ValueError(f"dataset has no camera {sorted(unknown)}; it has {ds.cameras}")
         cache_dir = Path(cache_dir) if cache_dir is not None else ds.root / ".framecache"
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        # Several trainings may start on one dataset at once: one builds, the others wait for it.
+        with open(cache_dir / ".lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            cls._build_locked(ds, cache_dir, cameras, progress)
+        return cls(cache_dir, cameras)
+
+    @staticmethod
+    def _build_locked(ds: LeRobotDataset, cache_dir: Path, cameras: tuple[str, ...], progress: bool) -> None:
         manifest_path = cache_dir / "manifest.json"
         want = {"fingerprint": _fingerprint(ds), "cameras": list(cameras), "complete": True}
         if manifest_path.exists() and json.loads(manifest_path.read_text()) == want:
-            return cls(cache_dir, cameras)
-
-        cache_dir.mkdir(parents=True, exist_ok=True)
+            return
         manifest_path.unlink(missing_ok=True)  # marks the cache incomplete until the end
         h, w = ds.image_shape
-        todo = [(cam, ep) for cam in cameras for ep in range(ds.num_episodes)]
         bar = None
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(todo), desc="decoding videos", unit="ep")
+            bar = tqdm(total=len(cameras) * ds.num_episodes, desc="decoding videos", unit="ep")
         for cam in cameras:
             arr = np.lib.format.open_memmap(cache_dir / f"{cam}.npy", mode="w+", dtype=np.uint8, shape=(ds.num_frames, h, w, 3))
             for ep in range(ds.num_episodes):
@@ -66,7 +73,6 @@ class FrameCache:
         if bar is not None:
             bar.close()
         manifest_path.write_text(json.dumps(want, indent=2))
-        return cls(cache_dir, cameras)
 
     @property
     def num_frames(self) -> int:

@@ -222,6 +222,11 @@ class LeRobotWriter:
     def num_frames(self) -> int:
         return sum(e["length"] for e in self._episodes)
 
+    @property
+    def episode_rows(self) -> list[dict[str, Any]]:
+        """The meta/episodes rows written so far (copies)."""
+        return [dict(e) for e in self._episodes]
+
     def add_episode(self, ep: Episode) -> int:
         """Write one finished episode and update the metadata; returns its episode index."""
         ep.validate(self.cameras, self.image_shape)

@@ -96,7 +96,7 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
     """Record ``episodes`` successful expert episodes (seeds ``seed, seed+1, ...``) into ``out``."""
     rollout = rollout or RolloutConfig(max_frames=0, stop_on_success=False)
     writer = LeRobotWriter(out, image_shape=(image_size, image_size), codec=codec, resume=resume)
-    done_seeds = {e.get("extra/seed") for e in writer._episodes}
+    done_seeds = {e.get("extra/seed") for e in writer.episode_rows}
     need = episodes - writer.num_episodes
     max_attempts = max_attempts or 2 * episodes + 10
     seeds = (s for s in range(seed, seed + max_attempts) if s not in done_seeds)
