@@ -12,9 +12,9 @@ import numpy as np
 ARM_SPACING = 0.50  # distance between the two arm bases [m]
 TABLE_CENTER = np.array([0.30, 0.0, -0.02])  # the table is a box whose top face is z = 0
 TABLE_HALF = np.array([0.45, 0.55, 0.02])
-FRONT_CAMERA_POS = np.array([0.78, 0.0, 0.62])
-FRONT_CAMERA_TARGET = np.array([0.26, 0.0, 0.0])
-FRONT_CAMERA_FOVY = 50.0
+FRONT_CAMERA_POS = np.array([0.68, 0.0, 0.55])
+FRONT_CAMERA_TARGET = np.array([0.28, 0.0, 0.0])
+FRONT_CAMERA_FOVY = 48.0
 
 
 def mount(arm: str) -> np.ndarray:
