@@ -2,7 +2,7 @@
 
   streampi sim --list
   streampi sim --task shell_game --seed 3 --save episode.mp4 [--size 224] [--level touch]
-  streampi sim --task shell_game --check 100     # expert and hold policy on seeds 0..99
+  streampi sim --task shell_game --check 100     # expert, hold and zero-action policies, seeds 0..99
 """
 from __future__ import annotations
 
@@ -17,12 +17,17 @@ from sim import experts as E
 
 
 def run_episode(env, policy: str = "expert", frames: list | None = None, size: int | None = None) -> bool:
-    """Run one episode (already configured seed); ``policy``: "expert" or "hold". Returns success."""
+    """Run one episode (already configured seed). ``policy``: "expert"; "hold" (keep the ready
+    pose); "zero" (the all-zeros action: arms fold to the SDK zero pose, grippers closed).
+    Returns whether the task succeeded at any step."""
     env.reset()
     ex = env.expert()
     ok = False
     while not env.done:
-        action = ex.act(env.privileged(), 1)[0] if policy == "expert" else E.ready_q14()
+        if policy == "expert":
+            action = ex.act(env.privileged(), 1)[0]
+        else:
+            action = E.ready_q14() if policy == "hold" else np.zeros(14)
         env.advance(action)
         ok = ok or env.success()
         if frames is not None:
@@ -47,7 +52,7 @@ def check(task: str, n: int, options: dict, write: bool) -> int:
     env = sim.make(task, seed=0, image_size=32, **options)
     results = {}
     t0 = time.perf_counter()
-    for policy in ("expert", "hold"):
+    for policy in ("expert", "hold", "zero"):
         wins = []
         for seed in range(n):
             env.seed = seed
@@ -65,6 +70,7 @@ def check(task: str, n: int, options: dict, write: bool) -> int:
     table = report.format_table(["task", "level", "policy", "successes", "exceptions (first 20 seeds)"], rows)
     payload = {"task": task, "level": env.level, "options": options, "seeds": n,
                "expert_successes": int(sum(results["expert"])), "hold_successes": int(sum(results["hold"])),
+               "zero_successes": int(sum(results["zero"])),
                "expert_failed_seeds": [i for i, ok in enumerate(results["expert"]) if not ok],
                "seconds": round(time.perf_counter() - t0, 1)}
     suffix = "" if not options else "_" + "_".join(f"{v}" for v in options.values())
@@ -85,7 +91,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--swaps", default=None, help="shell_game: paper | easy | all")
     ap.add_argument("--save", metavar="MP4", help="write the episode's three camera views as a video")
     ap.add_argument("--size", type=int, default=224, help="image size for --save")
-    ap.add_argument("--check", type=int, metavar="N", help="success of the expert and of a hold policy on seeds 0..N-1")
+    ap.add_argument("--check", type=int, metavar="N", help="success of the expert, a hold and a zero-action policy on seeds 0..N-1")
     ap.add_argument("--no-write", action="store_true", help="with --check: do not write docs/results")
     args = ap.parse_args(argv)
     if args.list:
