@@ -12,6 +12,7 @@ NODES: dict[str, str] = {
     "executor": "nodes.executor",
     "arm": "nodes.arm",
     "dashboard": "dashboards.node",
+    "ctl": "nodes.ctl",
 }
 
 

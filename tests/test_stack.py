@@ -195,6 +195,31 @@ def test_sim_reset_queryable_switches_seed_and_refuses_unknown_tasks(stack):
     assert p.wait_for(lambda: p.status_of("sim").info["seed"] >= 7 and p.status_of("sim").state == "ok", 10)
 
 
+def _ctl(stack, *args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "streampi", "node", "ctl", *args, "--robot", ROBOT,
+                           "--connect", stack.endpoint], capture_output=True, text=True, timeout=60)
+
+
+def test_estop_from_the_terminal_latches_and_releases(stack):
+    p = stack.probe
+    assert _ctl(stack, "estop", "--reason", "test").returncode == 0
+    assert p.wait_for(lambda: p.latest("executor_status").info["estop"], 10)
+    assert p.wait_for(lambda: p.status_of("sim").info["estop"], 10)  # the simulated arms hold too
+    n = p.count("chunk")
+    assert p.wait_for(lambda: p.count("chunk") > n + 2, 10)  # chunks keep coming...
+    assert p.latest("executor_status").info["estop"]  # ...and do not release it
+    assert p.latest("executor_status").info["counters"].get("rejected_estop", 0) > 0
+    out = _ctl(stack, "status")
+    assert out.returncode == 0 and "executor" in out.stdout and "estop" in out.stdout
+    assert _ctl(stack, "release").returncode == 0
+    assert p.wait_for(lambda: not p.latest("executor_status").info["estop"], 10)
+    assert p.wait_for(lambda: p.latest("executor_status").state == "tracking", 20)
+    assert p.wait_for(lambda: not p.status_of("sim").info["estop"], 10)
+
+
 def test_kill_policy_executor_holds_supervisor_restarts_chunks_resume(stack):
     p = stack.probe
     assert wait_for(lambda: _all_alive(stack), 60)
