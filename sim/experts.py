@@ -165,7 +165,7 @@ class Expert:
         self.update(privileged)
         times = t + DT * np.arange(1, horizon + 1)
         if self.plan is None:
-            return np.tile(np.asarray(privileged.get("hold", ready_q14()), np.float32), (horizon, 1))
+            return np.tile(ready_q14().astype(np.float32), (horizon, 1))
         return self.plan.sample(times).astype(np.float32)
 
 

@@ -97,6 +97,11 @@ class TwoArmSim:
     def time(self) -> float:
         return self._steps * self.config.physics_dt
 
+    @property
+    def physics_steps(self) -> int:
+        """Physics steps since ``reset``."""
+        return self._steps
+
     def reset(self, q14: np.ndarray | None = None) -> None:
         """Zero the physics, put both arms at ``q14`` (default: the SDK zero pose) and hold it."""
         mujoco.mj_resetData(self.model, self.data)

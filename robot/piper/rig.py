@@ -19,10 +19,10 @@ FRONT_CAMERA_FOVY = 48.0
 
 def mount(arm: str) -> np.ndarray:
     """(4, 4) world pose of ``arm``'s base ("left" at +y, "right" at -y), facing +x."""
-    t = np.eye(4)
-    t[1, 3] = ARM_SPACING / 2 if arm == "left" else -ARM_SPACING / 2
     if arm not in ("left", "right"):
         raise ValueError(f"arm must be 'left' or 'right', got {arm!r}")
+    t = np.eye(4)
+    t[1, 3] = ARM_SPACING / 2 if arm == "left" else -ARM_SPACING / 2
     return t
 
 

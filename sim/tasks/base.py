@@ -38,6 +38,9 @@ class TaskEnv:
         self.seed = int(seed)
         self.sim = TwoArmSim(SimConfig(image_size=image_size), objects_xml=self.objects_xml())
         self.sim.pre_step.append(self._pre_step)
+        self._arm_geom_mask = np.zeros(self.sim.model.ngeom, bool)  # (ngeom,) geoms of either arm
+        self._arm_geom_mask[self.geom_ids("left_")] = True
+        self._arm_geom_mask[self.geom_ids("right_")] = True
         self.steps = 0
         self.rng = np.random.default_rng(self.seed)
 
@@ -124,15 +127,6 @@ class TaskEnv:
         for k, g in enumerate(geoms):
             hit[k] = bool(np.any(((pairs[:, 0] == g) & arm[:, 1]) | ((pairs[:, 1] == g) & arm[:, 0])))
         return hit
-
-    @property
-    def _arm_geom_mask(self) -> np.ndarray:
-        if not hasattr(self, "_arm_mask_cache"):
-            mask = np.zeros(self.sim.model.ngeom, bool)
-            mask[self.geom_ids("left_")] = True
-            mask[self.geom_ids("right_")] = True
-            self._arm_mask_cache = mask
-        return self._arm_mask_cache
 
     def close(self) -> None:
         self.sim.close()

@@ -72,7 +72,7 @@ class PenBottle(TaskEnv):
         return bool(np.linalg.norm(bottom[:2] - self.bottles[i]) < BOTTLE_INNER and bottom[2] < BOTTLE_HEIGHT - 0.02)
 
     def _pre_step(self, sim) -> None:
-        if sim._steps % 10:  # bookkeeping at 50 Hz is plenty
+        if sim.physics_steps % 10:  # bookkeeping at 50 Hz is plenty
             return
         ok = self.pen_in(1) and not self.arm_contacts(self._pen_geom)[0]
         if not ok:
