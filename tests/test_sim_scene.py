@@ -77,3 +77,23 @@ def test_three_cameras_and_sizes(sim):
     for im in imgs.values():
         assert im.shape == (64, 64, 3) and im.dtype == np.uint8 and im.std() > 1
     assert sim.render(size=32)["left_wrist"].shape == (32, 32, 3)
+
+
+def test_scene_sites_match_two_arm_kinematics(sim):
+    import mujoco
+
+    from robot.kinematics import TwoArmKinematics
+
+    kin = TwoArmKinematics()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = np.concatenate([np.append(rng.uniform(params.JOINT_LOWER, params.JOINT_UPPER), 0.03) for _ in range(2)])
+        sim.reset(q)
+        mujoco.mj_kinematics(sim.model, sim.data)
+        for arm in ("left", "right"):
+            q6 = q[:6] if arm == "left" else q[7:13]
+            for frame in ("flange", "tip", "grasp"):
+                want = kin.fk(arm, q6, frame)
+                got = sim.site_pose(f"{arm}_{frame}")
+                assert np.linalg.norm(got[:3, 3] - want[:3, 3]) < 1e-3
+                np.testing.assert_allclose(got[:3, :3], want[:3, :3], atol=1e-6)
