@@ -61,7 +61,7 @@ class StreamPolicy:
         norm_stats: dict | None = None,
         num_steps: int | None = None,
         on_instruction_change: str = "flush",
-        cameras: tuple[str, ...] = CAMERAS,
+        cameras: tuple[str, ...] | None = None,
         seed: int = 0,
         name: str | None = None,
     ):
@@ -71,6 +71,7 @@ class StreamPolicy:
             if value not in allowed:
                 raise ValueError(f"{what} must be one of {allowed}, got {value!r}")
         cfg = model.config
+        cameras = CAMERAS[: cfg.num_views] if cameras is None else tuple(cameras)  # fewer views: the first ones
         if len(cameras) != cfg.num_views:
             raise ValueError(f"model takes {cfg.num_views} views, got cameras {cameras}")
         if cfg.action_dim < ACTION_DIM or cfg.state_dim < STATE_DIM:
