@@ -581,6 +581,10 @@ class Rejects:
             self.add(kind, str(e), key)
             return None
 
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.counts)
+
     @property
     def total(self) -> int:
-        return sum(self.counts.values())
+        return sum(self.snapshot().values())

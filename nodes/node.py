@@ -233,7 +233,7 @@ class Node:
     def counters(self) -> dict[str, float]:
         with self._lock:
             out = dict(self._counters)
-        for kind, n in self.rejects.counts.items():
+        for kind, n in self.rejects.snapshot().items():
             out[f"rejected.{kind}"] = n
         return out
 
