@@ -6,6 +6,7 @@ The episode is driven by the task's scripted expert so contacts and motion are r
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -45,6 +46,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--sizes", default="96,224")
     ap.add_argument("--out", default=None, help="results directory (default docs/results)")
     args = ap.parse_args(argv)
+    load_before = os.getloadavg()[0]
     rows, results = [], []
     for size in (int(s) for s in args.sizes.split(",")):
         r = measure(args.task, size, args.steps)
@@ -52,8 +54,11 @@ def main(argv: list[str]) -> int:
         rows.append([r["task"], f"{size} px x3", round(r["step_ms_median"], 2), round(r["step_ms_p90"], 2),
                      round(r["physics_ms"], 2), round(r["render_ms"], 2)])
     table = report.format_table(["task", "cameras", "step ms (median)", "step ms (p90)", "physics ms", "render ms"], rows)
-    table += "\n\ntarget: <= 15 ms per step with three 96 px cameras (gym-aloha: ~280 ms here)"
-    report.write("sim", {"results": results, "target_ms_96px": 15.0}, table,
+    load = (load_before, os.getloadavg()[0])
+    table += ("\n\ntarget: <= 15 ms per step with three 96 px cameras (gym-aloha: ~280 ms here)"
+              f"\n1-min load average before/after: {load[0]:.1f} / {load[1]:.1f} (rendering is Mesa on the CPU: "
+              "it slows down when other processes use the cores)")
+    report.write("sim", {"results": results, "target_ms_96px": 15.0, "load_average": load}, table,
                  f"streampi bench sim --task {args.task} --steps {args.steps} --sizes {args.sizes}",
                  out_dir=args.out)
     return 0
