@@ -83,6 +83,7 @@ class Runner:
 
     label = "policy"
     needs_images = True
+    cameras: tuple[str, ...] = CAMERAS  # the views the runner consumes
 
     def step(self, obs: Observation | None, world: M.WorldState | None) -> ActionChunk:
         raise NotImplementedError
@@ -100,6 +101,7 @@ class ModelRunner(Runner):
         self.policy = StreamPolicy.from_checkpoint(path, device=args.device, frames=args.frames, cache=args.cache,
                                                    mode=args.mode, seed=args.seed)
         self.label = f"policy:{path.name}"
+        self.cameras = tuple(self.policy.cameras)
 
     def step(self, obs, world):
         return self.policy.step(obs)
@@ -227,17 +229,18 @@ class PolicyNode:
             if world is None or t - world[1] > self.args.stale:
                 return None, None, "world state stale"
             return None, world[0], ""
-        for cam in CAMERAS:
+        cams = self.runner.cameras
+        for cam in cams:
             if cam not in images:
                 return None, None, f"no frame from camera {cam}"
             if t - images[cam][1] > self.args.stale:
                 return None, None, f"camera {cam} stale ({t - images[cam][1]:.2f} s)"
         try:
-            pixels = {cam: images[cam][0].to_array() for cam in CAMERAS}
+            pixels = {cam: images[cam][0].to_array() for cam in cams}
         except M.DecodeError as e:
             self.node.rejects.add("image", str(e))
             return None, None, "undecodable frame"
-        stamp = min(images[cam][0].timestamp for cam in CAMERAS)  # the oldest view bounds the age
+        stamp = min(images[cam][0].timestamp for cam in cams)  # the oldest view bounds the age
         return Observation(pixels, state, self.current_instruction(), stamp), None, ""
 
     def step_once(self) -> bool:
