@@ -47,7 +47,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--task", default="shell_game", choices=simlib.TASKS)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--level", default=None, help="task level (see the task's docstring)")
-    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--image-size", type=int, default=96,
+                   help="camera resolution; keep the one the policy was trained on (recordings: 96)")
     p.add_argument("--fps", type=float, default=CONTROL_HZ)
     p.add_argument("--state-hz", type=float, default=200.0)
     p.add_argument("--jpeg-quality", type=int, default=0, help="0 = raw RGB (same host); 1-100 = JPEG")
