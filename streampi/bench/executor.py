@@ -48,7 +48,7 @@ def compute_time(ticks: int, hz: float) -> dict:
     ex = ChunkExecutor(ExecutorConfig(control_hz=hz, check_collisions=False))
     period = 1.0 / hz
     q = ex.tick(0.0, _wave(0.0))
-    tick_s, submit_s = [], []
+    tick_s, tick_cpu, submit_s = [], [], []
     for k in range(1, ticks):
         t = k * period
         if k % int(round(0.1 * hz)) == 0:
@@ -56,9 +56,10 @@ def compute_time(ticks: int, hz: float) -> dict:
             t0 = time.perf_counter()
             ex.submit(c)
             submit_s.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         q = ex.tick(t, q)
         tick_s.append(time.perf_counter() - t0)
+        tick_cpu.append(time.thread_time() - c0)  # CPU time: unaffected by preemption
     # submit including the arm-arm / arm-table check (Pinocchio + coal, every 2nd knot)
     ex_c = ChunkExecutor(ExecutorConfig(control_hz=hz))
     ex_c.tick(0.0, _wave(0.0))
@@ -68,7 +69,7 @@ def compute_time(ticks: int, hz: float) -> dict:
         t0 = time.perf_counter()
         ex_c.submit(c, now=0.0)
         coll_s.append(time.perf_counter() - t0)
-    return {"tick": _pct(tick_s), "submit": _pct(submit_s), "submit_with_collision_check": _pct(coll_s),
+    return {"tick": _pct(tick_s), "tick_cpu": _pct(tick_cpu), "submit": _pct(submit_s), "submit_with_collision_check": _pct(coll_s),
             "collision_check": ex_c.status()["collision_check"]}
 
 
@@ -129,26 +130,34 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="per real-time strategy")
     ap.add_argument("--ticks", type=int, default=4000, help="compute-time ticks")
     ap.add_argument("--spin", type=float, default=0.0015, help="busy-wait this long before each deadline [s]")
-    ap.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO (needs privileges)")
+    ap.add_argument("--realtime", action="store_true", help="also run the loops under SCHED_FIFO (needs privileges)")
     ap.add_argument("--out", default=None, help="results directory (default docs/results)")
     args = ap.parse_args(argv)
 
-    sched = _try_realtime_priority() if args.realtime else "default"
     comp = compute_time(args.ticks, args.hz)
-    loops = [realtime_loop(args.seconds, args.hz, s, args.spin) for s in ("sleep", "sleep+spin")]
+    loops = []
+    for lp in (realtime_loop(args.seconds, args.hz, s, args.spin) for s in ("sleep", "sleep+spin")):
+        loops.append({**lp, "scheduler": "default"})
+    sched = "default"
+    if args.realtime:  # the same loops again with a real-time priority, if the OS grants it
+        sched = _try_realtime_priority()
+        if sched.startswith("SCHED_FIFO"):
+            for lp in (realtime_loop(args.seconds, args.hz, s, args.spin) for s in ("sleep", "sleep+spin")):
+                loops.append({**lp, "scheduler": sched})
     load = os.getloadavg()
     rows = [
-        ["tick compute", f"{comp['tick']['p50_ms']:.3f}", f"{comp['tick']['p99_ms']:.3f}", f"{comp['tick']['max_ms']:.3f}", ""],
+        ["tick compute", f"{comp['tick']['p50_ms']:.3f}", f"{comp['tick']['p99_ms']:.3f}", f"{comp['tick']['max_ms']:.3f}", "wall"],
+        ["tick CPU time", f"{comp['tick_cpu']['p50_ms']:.3f}", f"{comp['tick_cpu']['p99_ms']:.3f}", f"{comp['tick_cpu']['max_ms']:.3f}", "thread_time"],
         ["submit (H=50)", f"{comp['submit']['p50_ms']:.3f}", f"{comp['submit']['p99_ms']:.3f}", f"{comp['submit']['max_ms']:.3f}", ""],
         ["submit + collision check", f"{comp['submit_with_collision_check']['p50_ms']:.3f}",
          f"{comp['submit_with_collision_check']['p99_ms']:.3f}", f"{comp['submit_with_collision_check']['max_ms']:.3f}", ""],
     ]
     for lp in loops:
         pe = lp["period_error"]
-        rows.append([f"{args.hz:.0f} Hz period error, {lp['strategy']}", f"{pe['p50_ms']:.3f}", f"{pe['p99_ms']:.3f}",
+        rows.append([f"{args.hz:.0f} Hz period error, {lp['strategy']}, {lp['scheduler']}", f"{pe['p50_ms']:.3f}", f"{pe['p99_ms']:.3f}",
                      f"{pe['max_ms']:.3f}", f"overruns {lp['overruns']}/{lp['ticks']}"])
     table = report.format_table(["what [ms]", "p50", "p99", "max", "note"], rows)
-    table += f"\n\nscheduler: {sched}; load average during the run: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (2-core machine shared with other jobs)"
+    table += f"\n\nreal-time priority: {sched}; load average after the run: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores"
     best = min(lp["period_error"]["p99_ms"] for lp in loops)
     table += f"\ntarget p99 period error <= 1 ms: {'met' if best <= 1.0 else 'NOT met'} (best p99 {best:.3f} ms)"
     payload = {"hz": args.hz, "scheduler": sched, "loadavg": list(load), "compute": comp, "loops": loops,
