@@ -64,6 +64,7 @@ class StreamPolicy:
         cameras: tuple[str, ...] | None = None,
         seed: int = 0,
         name: str | None = None,
+        tokenizer=None,
     ):
         if frames < 1:
             raise ValueError(f"frames must be >= 1, got {frames}")
@@ -89,7 +90,7 @@ class StreamPolicy:
             norm_stats = {"state": identity_stats(STATE_DIM), "actions": identity_stats(ACTION_DIM)}
         validate_stats(norm_stats, {"state": STATE_DIM, "actions": ACTION_DIM})
         self.norm_stats = norm_stats
-        self.prompt = PromptBuilder(cfg)
+        self.prompt = PromptBuilder(cfg, tokenizer)  # tokenizer: e.g. SentencePieceTokenizer(path) for pi05 weights
         self.device = model.vision_proj.weight.device
         self._gen = torch.Generator(device=self.device).manual_seed(seed)
         self._cache = model.new_cache(1, frames)  # preallocated once, reused every step

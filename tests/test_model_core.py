@@ -153,3 +153,12 @@ def test_resize_with_pad_keeps_aspect_and_scales_to_unit_range():
     assert x.shape == (3, 96, 96) and x.min() == -1.0 and x.max() == 1.0
     with pytest.raises(ValueError):
         resize_with_pad(np.zeros((4, 4), np.uint8), 8)
+
+
+def test_sentencepiece_path_fails_clearly_without_its_model_file():
+    from streampi.model.tokenizer import make_tokenizer
+
+    with pytest.raises(ValueError, match="model_path"):
+        make_tokenizer("sentencepiece")
+    with pytest.raises((ImportError, OSError)):
+        make_tokenizer("sentencepiece", "/nonexistent/tokenizer.model")

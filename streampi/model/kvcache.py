@@ -36,6 +36,10 @@ class KVCache:
         self.valid = torch.zeros(B, P + S, dtype=torch.bool, device=device)
         self.block = torch.zeros(B, P + S, dtype=torch.long, device=device)
         self.pos = torch.zeros(B, P, dtype=torch.long, device=device)
+        # Positions in a cache never exceed P + H (windows restart at 0 or are re-based), so the
+        # RoPE tables are computed once; rope() gathers rows (same values as rope_tables).
+        cos, sin = rope_tables(torch.arange(P + S, device=device)[None], c.head_dim, config.rope_max_wavelength)
+        self._cos, self._sin = cos[0], sin[0]  # (P+H, 1, d/2)
 
     def clear(self) -> None:
         """Forget every unit (their rows become invalid); storage is kept."""
@@ -60,8 +64,13 @@ class KVCache:
     def keys(self, layer: int, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         return self.k[layer, :, :n], self.v[layer, :, :n]
 
+    def rope(self, pos: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """cos, sin (B, N, 1, d/2) for positions pos (B, N) < P + H, from the precomputed table."""
+        if int(pos.max()) >= self._cos.shape[0]:
+            raise ValueError(f"position {int(pos.max())} outside the cache's table of {self._cos.shape[0]}")
+        return self._cos[pos], self._sin[pos]
+
     def rotate(self, pos: torch.Tensor) -> None:
         """Re-rotate every cached prefix key to positions pos (B, P), all layers at once."""
-        cos, sin = rope_tables(pos, self.k.shape[-1], self.config.rope_max_wavelength)
-        self.k[:, :, : self.prefix_len] = apply_rope(self.k_raw, cos, sin)
+        self.k[:, :, : self.prefix_len] = apply_rope(self.k_raw, *self.rope(pos))
         self.pos.copy_(pos)

@@ -128,7 +128,7 @@ class StreamPI(nn.Module):
         cache.pos[:, rows] = pos
         P = cache.prefix_len
         mask = attention_mask(block, cache.block[:, :P], valid, cache.valid[:, :P])
-        run_layers(self.layers, units.reshape(B, k * U, -1), None, None, self._rope(pos), None, mask,
+        run_layers(self.layers, units.reshape(B, k * U, -1), None, None, cache.rope(pos), None, mask,
                    cache=cache, pre_rows=rows, num_keys=P)
 
     @torch.no_grad()
@@ -143,7 +143,7 @@ class StreamPI(nn.Module):
         suf_block = cache.block[:, rows]
         mask = attention_mask(suf_block, cache.block, cache.valid[:, rows], cache.valid)  # (B, H, P+H)
         suf_pos = cache.valid[:, :P].sum(-1, keepdim=True) + torch.arange(H, device=noise.device)
-        rope_suf = self._rope(suf_pos)
+        rope_suf = cache.rope(suf_pos)
 
         def velocity(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
             cond = self.time_condition(t)
