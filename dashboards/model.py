@@ -57,11 +57,11 @@ class Thumb:
 
 @dataclass
 class CacheView:
-    policy: str = "?"  # "tumbling" | "sliding" | ...
+    policy: str = "?"  # the policy's name, e.g. "StreamPI T=5 tumbling/stream" or "expert:shell_game"
     frames: int = 0  # T the policy runs with
     capacity: int = 0
     entries: tuple[tuple[int, float], ...] = ()  # (seq, timestamp), oldest first
-    extra: dict[str, Any] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)  # e.g. cache ("tumbling" | "sliding"), mode, tokens
     received: float = float("nan")
     event: str = ""  # "fill" | "slide" | "flush" | "reset": what the last update did
 
@@ -113,11 +113,23 @@ PLOTS: dict[str, str] = {  # series name -> axis label
 
 
 def inference_seconds(timings: dict[str, float]) -> float:
-    """The step time from a chunk's timings: ``total`` if given, else the sum of the parts."""
-    for key in ("total", "step"):
+    """The policy's step time from a chunk's timings (``StreamPolicy``: ``total_s``; the policy
+    node adds ``node_step_s``, its whole step); NaN when the chunk carries neither."""
+    for key in ("total_s", "node_step_s", "total"):
         if key in timings:
             return float(timings[key])
-    return float(sum(timings.values())) if timings else float("nan")
+    return float("nan")
+
+
+def tracking_error(value: Any) -> float | None:
+    """Largest |measured - commanded| from the executor status: a number, a list, or
+    ``{"max": ..., "left": ..., "right": ...}`` (ChunkExecutor.status()); None if absent."""
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        value = value.get("max")
+        return None if value is None else float(value)
+    return float(np.max(np.abs(np.asarray(value, dtype=np.float64))))
 
 
 def cache_event(old: Sequence[tuple[int, float]], new: Sequence[tuple[int, float]]) -> str:
@@ -169,6 +181,8 @@ class DashboardModel:
         self._episode: dict[str, Any] = {}
         # bumped on every change of a topic, so the UI only redraws what changed
         self._versions: dict[str, int] = {}
+        # set on every new camera frame: the UI wakes up for it instead of polling (no dropped frames)
+        self.frame_event = threading.Event()
 
     # ------------------------------------------------------------------ inputs
     def _bump(self, topic: str) -> None:
@@ -190,6 +204,7 @@ class DashboardModel:
                     self._thumbs.clear()  # the clock went back (sim reset / restart): old frames are void
                 self._thumbs.append((float(timestamp), thumb))
             self._bump(f"image/{camera}")
+        self.frame_event.set()
 
     def on_joint_state(self, arm: str, q: np.ndarray, timestamp: float, now: float) -> None:
         q = np.asarray(q, dtype=np.float32).reshape(-1)
@@ -254,15 +269,22 @@ class DashboardModel:
             self._bump("cache")
 
     def on_executor_status(self, status: dict[str, Any], now: float) -> None:
+        """``status``: ChunkExecutor.status() merged with the message's counters, plus ``stamp``
+        (the executor's clock when it sent it). The loop rate comes from the ``ticks`` counter."""
         with self._lock:
+            prev, prev_at = self._executor, self._executor_received
             self._executor = dict(status)
             self._executor_received = now
-            rate = _find(status, "loop_hz", "rate_hz", "hz")
+            rate = _find(status, "loop_hz", "rate_hz")
+            if rate is None and "ticks" in status and "ticks" in prev:
+                dt = float(status.get("stamp", now)) - float(prev.get("stamp", prev_at))
+                if dt > 0 and status["ticks"] >= prev["ticks"]:
+                    rate = (status["ticks"] - prev["ticks"]) / dt
             if rate is not None:
                 self._series["executor_hz"].append(now, float(rate))
-            err = _find(status, "tracking_error", "tracking_error_rad")
+            err = tracking_error(_find(status, "tracking_error", "tracking_error_rad"))
             if err is not None:
-                self._series["tracking_mrad"].append(now, 1e3 * float(np.max(np.abs(err))))
+                self._series["tracking_mrad"].append(now, 1e3 * err)
             self._bump("executor")
             self._bump("plots")
 

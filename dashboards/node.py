@@ -75,8 +75,8 @@ def load_arms_scene(server) -> ArmsScene:
 
 
 def status_dict(msg: M.Status) -> dict:
-    """One flat view of a status message: info, then counters, then the state string."""
-    return {**msg.info, **msg.counters, "state": msg.state}
+    """One flat view of a status message: info, then counters, the state string and its stamp."""
+    return {**msg.info, **msg.counters, "state": msg.state, "stamp": msg.timestamp}
 
 
 class Dashboard:

@@ -1,7 +1,7 @@
 """Synthetic stack traffic over real Zenoh: what sim + policy + executor would publish, without them.
 
 Used by the dashboard soak (``python -m dashboards.soak``) and by the dashboard tests before / beside
-the real stack: three 224 px JPEG camera streams at 30 Hz, arm states, an action chunk and a cache
+the real stack: three 224 px camera streams (JPEG or raw RGB) at 30 Hz, arm states, an action chunk and a cache
 status every ``delta`` frames (the cache entries carry the timestamps of frames really published),
 executor status with a latching e-stop, and liveliness tokens for the nodes it stands in for.
 Every message is a real ``nodes.messages`` message on the real key layout.
@@ -19,7 +19,7 @@ from nodes import messages as M
 from nodes.keys import Keys
 from nodes.node import Rate, now
 from robot.piper import params as P
-from streampi.types import ARMS, CAMERAS, STATE_DIM, arm_slice
+from streampi.types import ARMS, CAMERAS, arm_slice
 
 HOME = np.tile(np.append(P.HOME_QPOS, 0.03), 2).astype(np.float32)  # (14,)
 
@@ -43,8 +43,8 @@ def client_config(port: int) -> zenoh.Config:
     return cfg
 
 
-def pattern_frames(camera: str, n: int, size: int = 224, quality: int = 80) -> list[bytes]:
-    """``n`` JPEG frames of a moving, camera-coloured test pattern (encoded once, then cycled)."""
+def pattern_frames(camera: str, n: int, size: int = 224, quality: int = 80, raw: bool = False) -> list[bytes]:
+    """``n`` frames of a moving, camera-coloured test pattern, JPEG (or raw RGB) bytes made once."""
     colour = {"front": (200, 80, 60), "left_wrist": (60, 170, 90), "right_wrist": (70, 100, 210)}[camera]
     out = []
     for i in range(n):
@@ -53,6 +53,9 @@ def pattern_frames(camera: str, n: int, size: int = 224, quality: int = 80) -> l
         x = int((i / n) * (size - 40))
         cv2.rectangle(img, (x, size // 3), (x + 40, 2 * size // 3), (20, 20, 20), -1)
         cv2.putText(img, f"{camera} {i:02d}", (8, size - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 2)
+        if raw:
+            out.append(img.tobytes())
+            continue
         ok, buf = cv2.imencode(".jpg", img[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
         assert ok
         out.append(buf.tobytes())
@@ -63,11 +66,15 @@ class SyntheticTraffic:
     """Publishes one tick of stack traffic per ``tick()`` call (call it at the camera rate)."""
 
     def __init__(self, session: zenoh.Session, robot: str, *, size: int = 224, delta: int = 5,
-                 cache: str = "sliding", frames: int = 5, horizon: int = 30, nodes=("sim", "policy", "executor")):
+                 cache: str = "sliding", frames: int = 5, horizon: int = 30, nodes=("sim", "policy", "executor"),
+                 encoding: str = "jpeg"):
         self.session = session
         self.keys = Keys(robot)
         self.delta, self.cache, self.capacity, self.horizon = delta, cache, frames, horizon
-        self._jpeg = {cam: pattern_frames(cam, 60, size) for cam in CAMERAS}
+        if encoding not in ("jpeg", "rgb8"):
+            raise ValueError(f"encoding must be jpeg or rgb8, got {encoding!r}")
+        self.encoding = encoding  # rgb8 = what the sim node sends by default (same host)
+        self._frames = {cam: pattern_frames(cam, 60, size, raw=encoding == "rgb8") for cam in CAMERAS}
         self._size = size
         self._pub = {name: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                      for name, key in self._keys().items()}
@@ -123,8 +130,8 @@ class SyntheticTraffic:
         i = self.i
         front_stamp = t
         for cam in CAMERAS:
-            data = self._jpeg[cam][i % 60]
-            msg = M.Image(cam, t, i, self._size, self._size, "jpeg", data)
+            data = self._frames[cam][i % 60]
+            msg = M.Image(cam, t, i, self._size, self._size, self.encoding, data)
             self._pub[f"image/{cam}"].put(M.encode(msg))
         q = self.pose(t)
         for arm in ARMS:
@@ -139,13 +146,16 @@ class SyntheticTraffic:
             times = np.arange(self.horizon) / 30.0
             actions = np.stack([self.pose(t + dt) for dt in times]).astype(np.float32)
             self._pub["chunk"].put(M.encode(M.Chunk(self.seq, t, 1 / 30, actions, tuple(self.entries),
-                                                    {"total": 0.03 + 0.005 * np.sin(t)}, "policy", now())))
-            self._pub["cache"].put(M.encode(M.CacheStatus(now(), self.cache, self.capacity, self.capacity,
-                                                          tuple(self.entries))))
+                                                    {"total_s": 0.03 + 0.005 * np.sin(t)}, "policy", now())))
+            self._pub["cache"].put(M.encode(M.CacheStatus(
+                now(), f"synthetic T={self.capacity} {self.cache}", self.capacity, self.capacity, tuple(self.entries),
+                {"cache": self.cache})))
         if i % 3 == 0:
             estop = self.estop
-            info = {"estop": estop, "loop_hz": 200.0 + np.sin(t), "tracking_error": [0.002] * STATE_DIM}
-            self._pub["executor"].put(M.encode(M.Status("executor", t, "estop" if estop else "ok", {}, info)))
+            # the fields ChunkExecutor.status() reports that the dashboard reads; 200 Hz ticks
+            info = {"estop": estop, "mode": "estop" if estop else "tracking",
+                    "tracking_error": {"max": 0.002 + 0.001 * np.sin(t), "left": 0.002, "right": 0.001}}
+            self._pub["executor"].put(M.encode(M.Status("executor", t, info["mode"], {"ticks": int(200 * t)}, info)))
         self.i += 1
 
     def run(self, stop: threading.Event, hz: float = 30.0) -> None:

@@ -80,7 +80,8 @@ def add_rig(server: viser.ViserServer) -> None:
     from robot.piper import rig
 
     server.scene.add_box(
-        "/rig/table", color=(205, 190, 160), dimensions=tuple(2 * rig.TABLE_HALF), position=tuple(rig.TABLE_CENTER)
+        "/rig/table", color=(205, 190, 160), dimensions=tuple(2 * rig.TABLE_HALF), position=tuple(rig.TABLE_CENTER),
+        cast_shadow=False, receive_shadow=False,
     )
     # front camera: looking from FRONT_CAMERA_POS at FRONT_CAMERA_TARGET (z forward, y down in OpenCV terms)
     z = rig.FRONT_CAMERA_TARGET - rig.FRONT_CAMERA_POS
@@ -133,12 +134,14 @@ class DashboardUI:
         self._last: dict[str, float] = {}
         self._thumb_b64: dict[tuple[int, float], str] = {}
         self._estop_state = ""
+        self._cache_unmatched = False
         self.drawn = {cam: 0 for cam in CAMERAS}  # frames pushed to the page, per camera
         self._lock = threading.Lock()  # refresh() vs button callbacks touching the same handles
 
         gui = server.gui
         gui.configure_theme(control_width="large", show_share_button=False, brand_color=(40, 90, 230))
         server.scene.set_up_direction("+z")
+        server.scene.configure_default_lights(cast_shadow=False)  # no shadows: cheap on any client
         add_rig(server)
 
         # --- right (main) panel: safety first, then controls and health
@@ -243,11 +246,12 @@ class DashboardUI:
             cells.append('<div style="width:60px;height:45px;border:1px dashed #999;box-sizing:border-box"></div>')
         live = {(t.seq, t.timestamp) for t in thumbs}
         self._thumb_b64 = {k: v for k, v in self._thumb_b64.items() if k in live}  # bounded memo
+        kind = str(cache.extra.get("cache", cache.policy))  # "tumbling" | "sliding" | "none (scripted expert)"
         return (
-            f'<div id="streampi-cache" data-count="{len(thumbs)}" data-policy="{html.escape(cache.policy)}" '
-            f'style="padding:0 8px;font-size:12px"><div style="margin:4px 0"><b>KV cache</b>: '
-            f"{html.escape(cache.policy)} · {len(thumbs)}/{cache.capacity} units · last update: "
-            f'<b>{html.escape(cache.event or "—")}</b></div>'
+            f'<div id="streampi-cache" data-count="{len(thumbs)}" data-policy="{html.escape(kind)}" '
+            f'style="padding:0 8px;font-size:12px"><div style="margin:4px 0"><b>KV cache: {html.escape(kind)}</b> · '
+            f"{len(thumbs)}/{cache.capacity} units · last update: <b>{html.escape(cache.event or '—')}</b><br/>"
+            f'<span style="color:#666">{html.escape(cache.policy)}</span></div>'
             f'<div style="display:flex;flex-wrap:wrap;gap:4px">{"".join(cells)}</div>'
             f'<div style="color:#666;margin-top:2px">oldest → newest; age relative to the newest frame</div></div>'
         )
@@ -303,8 +307,15 @@ class DashboardUI:
                 if state != self._estop_state:
                     self._estop_state = state
                     self._estop_html.content = self._estop_banner(latched)
-            if self._due("cache", now, 0.1) and (self._changed("cache", v) or self._due("cache_age", now, 1.0)):
-                self._cache_html.content = self._cache_block(self.model.cache_thumbnails())
+            # redraw the cache on a change, when a frame arrives that an unmatched entry may be waiting
+            # for (the cache status can overtake its frame), and once a second for the ages
+            thumb_frame = self._changed("thumb_frame", {"thumb_frame": v.get(f"image/{self.model.config.thumb_camera}", 0)})
+            if self._due("cache", now, 0.1) and (
+                self._changed("cache", v) or (self._cache_unmatched and thumb_frame) or self._due("cache_age", now, 1.0)
+            ):
+                thumbs = self.model.cache_thumbnails()
+                self._cache_unmatched = any(t.image is None for t in thumbs)
+                self._cache_html.content = self._cache_block(thumbs)
             if self.arms is not None and self._due("arms", now, 1 / self.scene_hz) and self._changed("state", v):
                 self.arms.update(self.model.state())
             if self._changed("chunk", v):
@@ -351,12 +362,17 @@ class DashboardUI:
             handle.data = (t - now, y)  # seconds before now
 
     def run(self, stop: threading.Event, hz: float = 30.0) -> None:
-        """Refresh loop; returns when ``stop`` is set. Errors are printed and the loop goes on."""
+        """Refresh loop; returns when ``stop`` is set. Wakes on every new camera frame (so none is
+        skipped by aliasing against a fixed period) and at least ``hz`` times a second; at most
+        ``4 * hz``. Errors are printed and the loop goes on."""
         period = 1.0 / hz
+        wake = self.model.frame_event
         while not stop.is_set():
+            wake.wait(period)
+            wake.clear()
             t0 = time.monotonic()
             try:
                 self.refresh()
             except Exception as e:  # keep the page alive; one bad frame must not end the dashboard
                 print(f"dashboard: refresh failed: {type(e).__name__}: {e}", flush=True)
-            stop.wait(max(0.0, period - (time.monotonic() - t0)))
+            stop.wait(max(0.0, period / 4 - (time.monotonic() - t0)))

@@ -76,8 +76,8 @@ def test_chunks_keep_current_and_previous_with_fk_and_plots():
     m = DashboardModel(tip_fn=_tips)
     a1 = np.zeros((10, 14), np.float32)
     a2 = np.ones((10, 14), np.float32)
-    m.on_chunk(a1, timestamp=1.0, dt=1 / 30, now=1.05, timings={"encode": 0.01, "denoise": 0.02})
-    m.on_chunk(a2, timestamp=2.0, dt=1 / 30, now=2.04, timings={"total": 0.05})
+    m.on_chunk(a1, timestamp=1.0, dt=1 / 30, now=1.05, timings={"node_step_s": 0.03, "obs_age_s": 0.05})
+    m.on_chunk(a2, timestamp=2.0, dt=1 / 30, now=2.04, timings={"total_s": 0.05, "obs_age_s": 0.04})
     cur, prev = m.chunks()
     assert cur.tips.shape == (10, 2, 3) and np.all(cur.tips == 1) and np.all(prev.tips == 0)
     t, age = m.series("chunk_age_ms")
@@ -89,9 +89,9 @@ def test_chunks_keep_current_and_previous_with_fk_and_plots():
 
 
 def test_inference_seconds():
-    assert inference_seconds({"total": 0.1, "encode": 0.05}) == 0.1
-    assert inference_seconds({"a": 0.1, "b": 0.2}) == pytest.approx(0.3)
-    assert np.isnan(inference_seconds({}))
+    assert inference_seconds({"total_s": 0.1, "encode_s": 0.05, "node_step_s": 0.12}) == 0.1
+    assert inference_seconds({"node_step_s": 0.12, "obs_age_s": 0.2}) == 0.12
+    assert np.isnan(inference_seconds({"obs_age_s": 0.2}))  # an age is not an inference time
 
 
 def test_executed_path_sampled_at_path_period_and_bounded():
@@ -113,6 +113,13 @@ def test_executor_status_estop_and_series():
     assert m.estop_latched() is True
     assert m.series("executor_hz")[1].tolist() == [199.5]
     np.testing.assert_allclose(m.series("tracking_mrad")[1], [3.0])
+    # ChunkExecutor.status() as the executor node sends it: rate from the ticks counter
+    m2 = DashboardModel()
+    m2.on_executor_status({"estop": False, "ticks": 1000, "stamp": 10.0, "tracking_error": None}, 10.0)
+    m2.on_executor_status({"estop": False, "ticks": 1020, "stamp": 10.1,
+                           "tracking_error": {"max": 0.004, "left": 0.004, "right": 0.001}}, 10.1)
+    np.testing.assert_allclose(m2.series("executor_hz")[1], [200.0])
+    np.testing.assert_allclose(m2.series("tracking_mrad")[1], [4.0])
     m.on_executor_status({"estop": False}, 2.0)
     assert m.estop_latched() is False
     m.on_executor_status({"state": "estop"}, 3.0)  # no flag: the state string decides

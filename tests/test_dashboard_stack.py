@@ -1,0 +1,142 @@
+"""The dashboard in the real stack: supervisor + sim + policy (a real StreamPolicy with a KV cache,
+random tiny weights) + executor + dashboard over real Zenoh, the page in headless Chromium.
+
+Checks the issue's acceptance: camera images non-blank (pixels of a screenshot), cache thumbnails
+== the policy's cache status, the page's E-STOP latches the executor (executor status key), and
+the dashboard survives a kill -9 of the policy node and shows the restart.
+"""
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("playwright")
+
+from dashboards import browser as B  # noqa: E402
+from model_testlib import micro_config, random_model  # noqa: E402
+from nodes.probe import LaunchedStack, Probe, free_port, wait_for  # noqa: E402
+from robot.piper import params as P  # noqa: E402
+from streampi import checkpoint  # noqa: E402
+
+pytestmark = [pytest.mark.browser, pytest.mark.stack]
+ROBOT = "dashstack"
+FRAMES = 3
+
+
+def tiny_checkpoint(path) -> str:
+    """Random weights; actions normalized into a narrow band around the home pose, so the arms
+    move a little and safely (the executor clamps and checks collisions anyway)."""
+    home = np.tile(np.append(P.HOME_QPOS, 0.035), 2)
+    band = np.tile(np.append(np.full(6, 0.05), 0.01), 2)
+    stats = {
+        "state": {"q01": (home - 1.0).tolist(), "q99": (home + 1.0).tolist()},
+        "actions": {"q01": (home - band).tolist(), "q99": (home + band).tolist()},
+    }
+    checkpoint.save(path, random_model(micro_config(action_horizon=10)), stats)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    work = tmp_path_factory.mktemp("dashstack")
+    ckpt = tiny_checkpoint(work / "ckpt")
+    hport = free_port()
+    toml = f"""
+robot = "{ROBOT}"
+[[node]]
+name = "sim"
+args = ["--image-size", "96", "--state-hz", "100"]
+env = {{ MUJOCO_GL = "egl", OMP_NUM_THREADS = "1" }}
+[[node]]
+name = "policy"
+args = ["--policy", "{ckpt}", "--frames", "{FRAMES}", "--cache", "tumbling", "--delta", "3", "--threads", "1"]
+backoff = 0.2
+env = {{ OMP_NUM_THREADS = "1" }}
+[[node]]
+name = "executor"
+args = ["--watchdog", "0.5"]
+env = {{ OMP_NUM_THREADS = "1" }}
+[[node]]
+name = "dashboard"
+args = ["--port", "{hport}"]
+env = {{ OMP_NUM_THREADS = "1" }}
+"""
+    s = LaunchedStack(toml, work)
+    probe = Probe(ROBOT, s.endpoint)
+    for key in ("cache_status", "executor_status", "chunk"):
+        probe.watch(key)
+    try:
+        nodes = ("sim", "policy", "executor", "dashboard")
+        assert wait_for(lambda: all(probe.alive.get(n) for n in nodes), 120), f"stack did not come up\n{s.logs()}"
+        assert wait_for(lambda: probe.count("chunk") >= 2, 60), f"no chunks\n{s.logs()}"
+        with B.open_page(f"http://127.0.0.1:{hport}", 1280, 900, timeout=90) as page:
+            s.page, s.probe = page, probe
+            yield s
+    finally:
+        probe.close()
+        s.stop()
+
+
+def test_real_cameras_are_not_blank(stack):
+    def ok():
+        imgs = B.camera_images(stack.page)
+        return len(imgs) == 3 and all(min(a.shape[:2]) >= 64 and a.std() > 5 for a in imgs.values())
+
+    assert B.wait_for(ok, 60, period=0.5, what="three non-blank sim cameras")
+
+
+def _page_matches_recent_status(page, probe, window: float = 3.0) -> int | None:
+    got = B.cache_seqs(page)
+    recent = [[e.seq for e in m.entries] for t, m in probe.arrivals("cache_status") if time.monotonic() - t < window]
+    return len(got) if got and got in recent else None
+
+
+def test_cache_thumbnails_match_the_policys_cache_status(stack):
+    page, probe = stack.page, stack.probe
+    seen = set()
+
+    def matched_two_levels():
+        n = _page_matches_recent_status(page, probe)
+        if n is not None:
+            seen.add(n)
+        return len(seen) >= 2
+
+    assert B.wait_for(matched_two_levels, 90, period=0.1, what="thumbnails == cache status at two fill levels")
+    assert max(seen) <= FRAMES
+    assert page.get_attribute("#streampi-cache", "data-policy") == "tumbling"
+    assert B.cache_images_shown(page) >= 1  # thumbnails are real frames matched by timestamp
+
+
+def test_page_estop_latches_the_executor(stack):
+    page, probe = stack.page, stack.probe
+
+    def executor_estop():
+        m = probe.latest("executor_status")
+        return None if m is None else m.info.get("estop")
+
+    B.wait_for(lambda: executor_estop() is False, 30, what="executor running")
+    B.press(page, "E-STOP")
+    B.wait_for(lambda: executor_estop() is True, 20, what="executor status estop=True")
+    B.wait_for(lambda: B.estop_state(page) == "latched", 20, what="latched banner")
+    time.sleep(1.5)  # chunks keep coming; the latch holds
+    assert executor_estop() is True
+    B.press(page, "Release e-stop")
+    B.wait_for(lambda: executor_estop() is False, 20, what="executor released")
+
+
+def test_dashboard_survives_policy_restart(stack):
+    page = stack.page
+    B.wait_for(lambda: B.node_row(page, "policy") == (True, 0), 30, what="policy up")
+    pid = stack.node("policy")["pid"]
+    dash_pid = stack.node("dashboard")["pid"]
+    os.kill(pid, signal.SIGKILL)
+    B.wait_for(lambda: (B.node_row(page, "policy") or (None, 0))[1] >= 1 and B.node_row(page, "policy")[0], 90,
+               period=0.5, what="policy restarted and shown up again with 1 restart")
+    assert stack.node("dashboard")["pid"] == dash_pid  # the dashboard itself was not restarted
+    # the restarted policy fills a fresh cache and the page follows it
+    assert B.wait_for(lambda: _page_matches_recent_status(page, stack.probe), 60, period=0.1,
+                      what="thumbnails follow the restarted policy")
+    imgs = B.camera_images(page)
+    assert len(imgs) == 3 and all(a.std() > 5 for a in imgs.values())
