@@ -253,7 +253,7 @@ def main(argv: list[str]) -> int:
                     profiles[by[key].name] = profile(by[key], frames, args.profile_steps)
         del cases, model
     checks = ratios(results, args.presets, args.frames)
-    text = table(results)
+    text = table(results) + "\n"
     for c in checks:
         text += (f"\n{c['preset']}/{c['cache']}: stream T={c['t_hi']}/T={c['t_lo']} = {c['stream_ratio']:.2f} "
                  f"(target <= {c['stream_target']:.2f}: {'met' if c['stream_met'] else 'MISSED'})")
