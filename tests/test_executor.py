@@ -173,6 +173,7 @@ def test_estop_latches_survives_new_chunks_until_reset():
     now += PERIOD
     cmd = ex.tick(now, sagged)
     np.testing.assert_allclose(cmd, np.clip(sagged, LOWER, UPPER))
+    assert ex.counters["initialized"] == 2
     assert ex.submit(stream(wave, now - 0.05))
     for _ in range(40):
         now += PERIOD
@@ -229,6 +230,18 @@ def test_first_tick_needs_a_valid_measured_state():
     np.testing.assert_allclose(q, HOME)
     q2 = ex.tick(PERIOD, np.full(14, np.nan))  # later, bad feedback is only ignored
     np.testing.assert_allclose(q2, HOME)
+
+
+def test_reset_without_valid_feedback_keeps_holding_instead_of_raising():
+    ex = ChunkExecutor(ExecutorConfig(check_collisions=False))
+    q0 = ex.tick(0.0, HOME)
+    ex.estop()
+    ex.reset_estop()
+    q1 = ex.tick(PERIOD, None)  # feedback missing at the moment of the reset
+    np.testing.assert_array_equal(q0, q1)
+    assert ex.counters["initialized"] == 1
+    ex.tick(2 * PERIOD, HOME + 0.01)
+    assert ex.counters["initialized"] == 2
 
 
 def test_clock_going_backwards_or_stalling_never_jumps():

@@ -24,7 +24,7 @@ import numpy as np
 from robot.executor.config import ArmLimits, ExecutorConfig
 from robot.executor.otg import ArmOTG
 from robot.executor.plan import Plan, merge_ensemble, merge_latest, merge_linear
-from robot.executor.validate import ChunkRejected, check_actions, check_timing
+from robot.executor.validate import ChunkRejected, check_actions, check_timing, finite_number
 from streampi.types import STATE_DIM, arm_slice
 
 log = logging.getLogger("robot.executor")
@@ -83,7 +83,11 @@ class ChunkExecutor:
             with self._lock:
                 if self._estop_reason is not None:
                     raise ChunkRejected("estop", f"e-stop latched ({self._estop_reason})")
-                now = self._now if now is None else float(now)
+                now = self._now if now is None else now
+            if now is not None:
+                if not finite_number(now):
+                    raise ChunkRejected("timing", f"arrival time {now!r} is not a finite number")
+                now = float(now)
             ts, dt = check_timing(chunk, now, self.cfg)
             bounds = (None, None) if self.cfg.cartesian else (self.lower, self.upper)
             actions = check_actions(chunk, self.cfg, *bounds, tol=self.range_tol)
@@ -168,9 +172,11 @@ class ChunkExecutor:
         """Advance to time ``now`` [s] and return the (14,) float64 joint command for it."""
         measured = _as_state(measured_state)
         with self._lock:
-            if not self._initialized or (self._reinit and self._all_at_rest()):
-                if measured is None:
-                    raise ValueError("the executor starts from the measured state: need a finite (14,) vector")
+            if not self._initialized and measured is None:
+                raise ValueError("the executor starts from the measured state: need a finite (14,) vector")
+            # after reset_estop(): re-initialise once at rest and given valid feedback (until then
+            # the executor keeps holding its own state)
+            if not self._initialized or (self._reinit and measured is not None and self._all_at_rest()):
                 for i, arm in enumerate(self._arms):
                     arm.reset(measured[arm_slice(_ARMS[i])])
                 self._initialized, self._reinit = True, False

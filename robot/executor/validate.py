@@ -19,7 +19,7 @@ class ChunkRejected(Exception):
         self.detail = detail
 
 
-def _finite_number(x: Any) -> bool:
+def finite_number(x: Any) -> bool:
     try:
         return math.isfinite(float(x))
     except (TypeError, ValueError):
@@ -29,7 +29,7 @@ def _finite_number(x: Any) -> bool:
 def check_timing(chunk: Any, now: float | None, cfg: ExecutorConfig) -> tuple[float, float]:
     """The chunk's (timestamp, dt) if they are usable relative to the executor's clock ``now``."""
     ts, dt = getattr(chunk, "timestamp", None), getattr(chunk, "dt", None)
-    if not (_finite_number(ts) and _finite_number(dt)):
+    if not (finite_number(ts) and finite_number(dt)):
         raise ChunkRejected("timing", f"timestamp={ts!r} dt={dt!r} must be finite numbers")
     ts, dt = float(ts), float(dt)
     if not cfg.min_dt <= dt <= cfg.max_dt:
