@@ -55,6 +55,17 @@ def machine_line(m: dict) -> str:
     return f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores{cuda}; Python {m.get('python', '?')}, torch {m.get('torch', '?')}"
 
 
+def as_markdown(text: str) -> str:
+    """A printed table as markdown: a blank line before any text that follows a table directly
+    (GitHub would otherwise read it as one more table row)."""
+    out: list[str] = []
+    for line in text.rstrip().splitlines():
+        if out and out[-1].startswith("|") and line.strip() and not line.startswith("|"):
+            out.append("")
+        out.append(line)
+    return "\n".join(out)
+
+
 def _pct(value: float, target: float) -> str:
     return f"{abs(value - target) / target * 100:.0f} %"
 
@@ -160,7 +171,7 @@ def render(docs: list[dict], plotted: bool) -> str:
             lines += [f"## {d['benchmark']}" + (f": {title}" if title else ""), "",
                       f"Command: `{d.get('command', '?')}`  ", f"Date: {m.get('date', '?')}; machine: {machine_line(m)}, "
                       f"torch threads {m.get('torch_threads', '?')}; file: [{d['_file']}]({d['_file']})", "",
-                      d.get("table", "").rstrip(), ""]
+                      as_markdown(d.get("table", "")), ""]
             if fam == "latency":
                 lines += latency_notes(d) + [""]
             elif fam == "e2e":
