@@ -107,10 +107,11 @@ class SimNode:
 
     def _load(self, task: str, seed: int) -> None:
         if self.env is None or task != self.task:
+            kw = {"level": self.args.level} if self.args.level and task == self.args.task else {}
+            env = simlib.make(task, seed=seed, image_size=self.args.image_size, **kw)  # may refuse: keep the old
             if self.env is not None:
                 self.env.close()
-            kw = {"level": self.args.level} if self.args.level and task == self.args.task else {}
-            self.env = simlib.make(task, seed=seed, image_size=self.args.image_size, **kw)
+            self.env = env
             self.arms = SimArm.pair(self.env.sim, clock=now)
         self.task, self.seed = task, seed
         self.env.reset(seed=seed)
