@@ -67,7 +67,7 @@ def check(task: str, n: int, options: dict, write: bool) -> int:
             for p, w in results.items()]
     from streampi.bench import report
 
-    table = report.format_table(["task", "level", "policy", "successes", "exceptions (first 20 seeds)"], rows)
+    table = report.format_table(["task", "level", "policy", "successes", "unexpected outcomes (first 20 seeds)"], rows)
     payload = {"task": task, "level": env.level, "options": options, "seeds": n,
                "expert_successes": int(sum(results["expert"])), "hold_successes": int(sum(results["hold"])),
                "zero_successes": int(sum(results["zero"])),
