@@ -179,7 +179,7 @@ env = {{ OMP_NUM_THREADS = "1" }}
         assert pb.status_of("executor").state == "waiting for arm state"
         assert pb.status_of("policy").state.startswith("waiting")
         # ...and A saw neither B's nodes nor any of their traffic, and kept working
-        assert set(stack.probe.alive) == set(NODES)
+        assert {n for n, up in stack.probe.alive.items() if up} == set(NODES)
         assert stack.probe.count("chunk") > n_a
 
 
