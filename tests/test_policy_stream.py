@@ -145,7 +145,7 @@ def test_ten_thousand_sliding_steps_keep_positions_bounded_and_outputs_finite():
     from streampi.model.config import GemmaConfig, VisionConfig
 
     g = GemmaConfig(width=16, depth=1, mlp_dim=32, heads=1, kv_heads=1, head_dim=8)
-    cfg = micro_config(max_prompt_len=44, action_horizon=2, backbone=g, expert=g,
+    cfg = micro_config(max_prompt_len=44, action_horizon=2, backbone=g, expert=g, num_views=1,
                        vision=VisionConfig(image_size=16, patch_size=16, width=16, depth=1, mlp_dim=32, heads=2))
     model = random_model(cfg)
     T = 3

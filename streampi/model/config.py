@@ -7,9 +7,10 @@ Presets (``preset(name, **overrides)``; nested fields with a double underscore,
 e.g. ``preset("tiny", vision__pool=1, action_horizon=16)``):
 
 - ``tiny``: ~3.4 M parameters, trains in minutes on 2 CPU cores. 96 px views, patch 16 (6x6 = 36
-  patches) average-pooled 2x2 to 9 tokens per view; 3 views + an 80-token prompt = 107 tokens per
-  unit. Action horizon 30 (1 s at 30 Hz), action dim 14 (the robot's own layout, no padding).
-- ``small``: ~40 M parameters for a GPU (224 px, patch 16, 196 tokens per view pooled to 49).
+  patches) average-pooled 2x2 to 9 tokens per view; 3 views + a 112-token prompt = 139 tokens per
+  unit (the byte prompt is 40 tokens + one per instruction byte: the longest sim instruction,
+  68 bytes, needs 108). Action horizon 30 (1 s at 30 Hz), action dim 14 (the robot's own layout, no padding).
+- ``small``: ~54 M parameters for a GPU (224 px, patch 16, 196 tokens per view pooled to 49).
 - ``pi05``: the published pi0.5 sizes: SigLIP So400m/14 at 224 px, Gemma 2B backbone, Gemma 300M
   action expert, horizon 50, action/state dim 32 (zero-padded), 200-token prompt, SentencePiece
   vocabulary (257 152). 3 353 433 872 parameters (no LM heads; the tied embedding counted once).
@@ -74,7 +75,7 @@ class ModelConfig:
     num_views: int = 3  # camera views per unit (missing views are masked but keep their slots)
     vocab_size: int = 515  # byte tokenizer: 3 specials + 256 bytes + 256 state-bin symbols
     tokenizer: Literal["bytes", "sentencepiece"] = "bytes"
-    max_prompt_len: int = 80  # prompt tokens per unit (instruction + discretized state), padded
+    max_prompt_len: int = 112  # prompt tokens per unit (instruction + discretized state), padded
     state_dim: int = 14  # state is zero-padded to this many dims before discretization
     action_dim: int = 14  # actions are zero-padded to this many dims
     action_horizon: int = 30
