@@ -18,7 +18,7 @@ Stack file (TOML):
     type = "sim"                       # node module (streampi node <type>); default: name
     args = ["--task", "shell_game"]
     restart = "on-failure"             # "no" | "on-failure" | "always"
-    max_restarts = 5
+    max_restarts = 5                   # in a row (a node up 30 s starts a new count)
     backoff = 0.5                      # first restart delay [s], doubled each time, capped at 10 s
     health_timeout = 0.0               # > 0: kill (then restart) a node whose heartbeat stopped this long
     startup_timeout = 60.0             #   ... or that sent none this long after its start
@@ -49,7 +49,7 @@ from nodes.node import DEFAULT_CONFIG, open_session, watch_alive, zenoh_config
 log = logging.getLogger("streampi.supervisor")
 REPO = Path(__file__).resolve().parents[1]
 BACKOFF_CAP = 10.0
-HEALTHY_AFTER = 30.0  # a node up this long gets its backoff reset
+HEALTHY_AFTER = 30.0  # a node up this long gets its backoff and restart streak reset
 STOP_GRACE = 2.0  # per node, SIGINT -> SIGKILL [s]
 STOP_DEADLINE = 4.0  # whole shutdown [s]
 
@@ -130,7 +130,8 @@ class Child:
         self.spec = spec
         self.proc: subprocess.Popen | None = None
         self.state = "pending"  # pending, running, backoff, exited, failed, stopped
-        self.restarts = 0
+        self.restarts = 0  # in total
+        self.streak = 0  # restarts since the node last stayed up HEALTHY_AFTER seconds
         self.started_at = 0.0
         self.next_start = 0.0
         self.last_rc: int | None = None
@@ -217,17 +218,17 @@ class Supervisor:
         if rc is None:
             return
         child.last_rc, child.alive = rc, False
+        if time.monotonic() - child.started_at > HEALTHY_AFTER:
+            child.streak = 0  # it ran fine for a while: a fresh failure starts a new count
         wants = child.spec.restart == "always" or (child.spec.restart == "on-failure" and rc != 0)
         if not wants:
             child.state = "exited"
             log.info("%s exited (rc %s)", child.spec.name, rc)
-        elif child.restarts >= child.spec.max_restarts:
+        elif child.streak >= child.spec.max_restarts:
             child.state = "failed"
-            log.error("%s exited (rc %s) and used up its %d restarts", child.spec.name, rc, child.spec.max_restarts)
+            log.error("%s exited (rc %s) after %d restarts in a row: giving up", child.spec.name, rc, child.streak)
         else:
-            up = time.monotonic() - child.started_at
-            level = 0 if up > HEALTHY_AFTER else child.restarts
-            delay = min(BACKOFF_CAP, child.spec.backoff * (2 ** level))
+            delay = min(BACKOFF_CAP, child.spec.backoff * (2 ** child.streak))
             child.state, child.next_start = "backoff", time.monotonic() + delay
             log.warning("%s exited (rc %s); restart in %.1f s", child.spec.name, rc, delay)
 
@@ -259,6 +260,7 @@ class Supervisor:
             self._reap(child)
             if child.state == "backoff" and time.monotonic() >= child.next_start and not self.stop_event.is_set():
                 child.restarts += 1
+                child.streak += 1
                 self._start(child)
 
     def shutdown(self) -> None:

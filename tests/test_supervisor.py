@@ -140,3 +140,46 @@ health_timeout = 2.0
         assert wait_for(lambda: stack.node("cam").get("restarts") == 1 and stack.node("cam")["pid"] != pid, 20)
         assert wait_for(lambda: stack.node("cam").get("health") == "ok", 60), stack.logs()
         assert not pid_alive(pid)
+
+
+class _Exited:
+    """Stands in for a Popen that has exited with ``rc`` (the restart rule only polls it)."""
+
+    def __init__(self, rc):
+        self.rc, self.pid = rc, 0
+
+    def poll(self):
+        return self.rc
+
+
+def test_backoff_doubles_caps_and_resets_after_a_healthy_run(tmp_path, monkeypatch):
+    spec = S.load(_write(tmp_path, '[[node]]\nname = "n"\ntype = "camera"\nbackoff = 1.0\nmax_restarts = 20\n'),
+                  log_dir=str(tmp_path / "l"))
+    sup = S.Supervisor(spec, table=False)
+    child = sup.children[0]
+    monkeypatch.setattr(sup, "_start", lambda c: setattr(c, "state", "running"))
+    delays = []
+    for _ in range(6):  # crash right after each start
+        child.proc, child.state, child.started_at = _Exited(1), "running", time.monotonic()
+        sup._reap(child)
+        delays.append(round(child.next_start - time.monotonic()))
+        child.next_start = 0.0
+        sup.step()  # due: restarted
+    assert delays == [1, 2, 4, 8, 10, 10] and child.restarts == child.streak == 6
+    child.proc, child.state, child.started_at = _Exited(1), "running", time.monotonic() - S.HEALTHY_AFTER - 1
+    sup._reap(child)
+    assert child.streak == 0 and round(child.next_start - time.monotonic()) == 1  # a long run resets it
+
+
+def test_restart_rules(tmp_path):
+    text = "".join(f'[[node]]\nname = "{n}"\ntype = "camera"\nrestart = "{r}"\nmax_restarts = 1\n'
+                   for n, r in (("no", "no"), ("fail", "on-failure"), ("always", "always")))
+    sup = S.Supervisor(S.load(_write(tmp_path, text), log_dir=str(tmp_path / "l")), table=False)
+    no, fail, always = sup.children
+    for child, rc in ((no, 1), (fail, 0), (always, 0)):
+        child.proc, child.state, child.started_at = _Exited(rc), "running", time.monotonic()
+        sup._reap(child)
+    assert (no.state, fail.state, always.state) == ("exited", "exited", "backoff")
+    fail.proc, fail.state, fail.streak = _Exited(3), "running", 1  # already restarted once in a row
+    sup._reap(fail)
+    assert fail.state == "failed" and fail.last_rc == 3
