@@ -25,18 +25,18 @@ import torch
 SUFFIX_BLOCK = 1 << 40  # block id of the action tokens: after every prefix block
 
 
-def unit_block_ids(num_units: int, unit_len: int, intra_unit: str, first_unit: int = 0) -> torch.Tensor:
+def unit_block_ids(num_units: int, unit_len: int, intra_unit: str, first_unit: int = 0, device=None) -> torch.Tensor:
     """(num_units * unit_len,) block ids for units ``first_unit .. first_unit + num_units - 1``.
 
     Ids are unit_index * unit_len + offset, where offset is 0 for every token of a unit
     (bidirectional) or the token's index inside its unit (causal ablation). Using unit_len as the
     stride keeps ids of different units ordered whatever the intra-unit rule.
     """
-    units = torch.arange(first_unit, first_unit + num_units).repeat_interleave(unit_len)
+    units = torch.arange(first_unit, first_unit + num_units, device=device).repeat_interleave(unit_len)
     if intra_unit == "bidirectional":
-        offset = torch.zeros(unit_len, dtype=torch.long)
+        offset = torch.zeros(unit_len, dtype=torch.long, device=device)
     elif intra_unit == "causal":
-        offset = torch.arange(unit_len)
+        offset = torch.arange(unit_len, device=device)
     else:
         raise ValueError(f"intra_unit must be 'bidirectional' or 'causal', got {intra_unit!r}")
     return units * unit_len + offset.repeat(num_units)
@@ -71,15 +71,14 @@ def prefix_layout(unit_valid: torch.Tensor, token_valid: torch.Tensor, intra_uni
     """
     B, T, U = token_valid.shape
     valid = (token_valid & unit_valid[..., None]).reshape(B, T * U)
-    block = unit_block_ids(T, U, intra_unit)[None]
+    block = unit_block_ids(T, U, intra_unit, device=token_valid.device)[None]
     return block, valid, position_ids(valid)
 
 
 def full_mask(prefix_block: torch.Tensor, prefix_valid: torch.Tensor, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Mask over [prefix, H action tokens] for training: returns (mask (B, N+H, N+H), suffix_block (1, H))."""
-    B = prefix_valid.shape[0]
-    suffix_block = torch.full((1, horizon), SUFFIX_BLOCK, dtype=torch.long)
-    block = torch.cat([prefix_block.expand(B, -1), suffix_block.expand(B, -1)], dim=1)
-    valid = torch.cat([prefix_valid, torch.ones(B, horizon, dtype=torch.bool, device=prefix_valid.device)], dim=1)
-    block = block.to(prefix_valid.device)
+    B, device = prefix_valid.shape[0], prefix_valid.device
+    suffix_block = torch.full((1, horizon), SUFFIX_BLOCK, dtype=torch.long, device=device)
+    block = torch.cat([prefix_block.to(device).expand(B, -1), suffix_block.expand(B, -1)], dim=1)
+    valid = torch.cat([prefix_valid, torch.ones(B, horizon, dtype=torch.bool, device=device)], dim=1)
     return attention_mask(block, block, valid, valid), suffix_block

@@ -89,7 +89,6 @@ class StreamPI(nn.Module):
         image_valid = batch["image_valid"] & unit_valid[..., None]  # masked units skip the ViT
         units, tok_valid = self.embed_units(batch["images"], image_valid, batch["tokens"], batch["token_valid"])
         block, valid, pos = prefix_layout(unit_valid, tok_valid, c.intra_unit)
-        block = block.to(device)
         pre = units.reshape(B, T * c.unit_len, -1)
         actions = batch["actions"]
         noise = batch.get("noise")
@@ -122,7 +121,7 @@ class StreamPI(nn.Module):
         B, k, U, _ = units.shape
         rows = cache.unit_rows(slot, k)
         valid = valid.reshape(B, k * U)
-        block = unit_block_ids(k, U, self.config.intra_unit, first_unit).to(valid.device)[None].expand(B, -1)
+        block = unit_block_ids(k, U, self.config.intra_unit, first_unit, device=valid.device)[None].expand(B, -1)
         cache.valid[:, rows] = valid
         cache.block[:, rows] = block
         cache.pos[:, rows] = pos
