@@ -291,3 +291,14 @@ def test_config_is_validated():
         ExecutorConfig(merge="average")
     with pytest.raises(ValueError):
         ExecutorConfig(limit_scale=1.5)
+
+
+def test_sleep_until_never_returns_before_the_deadline():
+    import time
+
+    from robot.executor.timing import sleep_until
+
+    for spin in (0.0, 0.001):
+        deadline = time.monotonic() + 0.003
+        assert sleep_until(deadline, spin) >= deadline
+        assert time.monotonic() >= deadline

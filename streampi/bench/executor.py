@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from robot.executor import ChunkExecutor, ExecutorConfig
+from robot.executor.timing import sleep_until
 from robot.piper import params
 from streampi.bench import report
 from streampi.types import ActionChunk
@@ -84,17 +85,7 @@ def realtime_loop(seconds: float, hz: float, strategy: str, spin: float) -> dict
     next_chunk = t_start + 0.1
     n = int(seconds * hz)
     for _ in range(n):
-        if strategy == "sleep":
-            dt = deadline - time.monotonic()
-            if dt > 0:
-                time.sleep(dt)
-        else:
-            dt = deadline - spin - time.monotonic()
-            if dt > 0:
-                time.sleep(dt)
-            while time.monotonic() < deadline:
-                pass
-        now = time.monotonic()
+        now = sleep_until(deadline, spin if strategy == "sleep+spin" else 0.0)
         starts.append(now)
         late.append(now - deadline)
         if now >= next_chunk:  # a 10 Hz policy, 50 ms latency
