@@ -162,3 +162,17 @@ def test_sentencepiece_path_fails_clearly_without_its_model_file():
         make_tokenizer("sentencepiece")
     with pytest.raises((ImportError, OSError)):
         make_tokenizer("sentencepiece", "/nonexistent/tokenizer.model")
+
+
+def test_preset_overrides_and_config_round_trip():
+    from streampi.model.config import ModelConfig
+
+    cfg = preset("tiny", vision__pool=1, action_horizon=16)
+    assert cfg.vision.pool == 1 and cfg.action_horizon == 16 and cfg.vision.tokens_per_view == 36
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset("huge")
+    with pytest.raises(ValueError, match="unknown model config keys"):
+        ModelConfig.from_dict({**cfg.to_dict(), "frames": 5})
+    with pytest.raises(ValueError, match="head_dim"):
+        preset("tiny", expert__head_dim=32)

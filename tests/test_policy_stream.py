@@ -234,3 +234,21 @@ def test_invalid_arguments_are_refused(micro):
     for kw in ({"frames": 0}, {"cache": "lru"}, {"mode": "fast"}, {"on_instruction_change": "ignore"}):
         with pytest.raises(ValueError):
             StreamPolicy(model, **kw)
+
+
+def test_denoising_leaves_the_prefix_cache_untouched_and_storage_is_never_reallocated(micro):
+    cfg, model = micro
+    policy = StreamPolicy(model, frames=2, cache="sliding")
+    cache = policy._cache
+    ptrs = [t.data_ptr() for t in (cache.k_raw, cache.k, cache.v, cache.valid, cache.block, cache.pos)]
+    obs = ObsStream(cfg.vision.image_size, seed=6)
+    for _ in range(3):
+        policy.step(obs())
+    P = cache.prefix_len
+    before = [cache.k[:, :, :P].clone(), cache.v[:, :, :P].clone(), cache.k_raw.clone(), cache.valid[:, :P].clone()]
+    noise = torch.from_numpy(obs.noise(cfg))[None]
+    a = model.denoise(cache, noise)
+    after = [cache.k[:, :, :P], cache.v[:, :, :P], cache.k_raw, cache.valid[:, :P]]
+    assert all(torch.equal(x, y) for x, y in zip(before, after))
+    assert torch.equal(a, model.denoise(cache, noise))  # denoising again from the same cache: same chunk
+    assert ptrs == [t.data_ptr() for t in (cache.k_raw, cache.k, cache.v, cache.valid, cache.block, cache.pos)]
