@@ -308,11 +308,13 @@ def main(argv: list[str]) -> int:
 
         torch.set_num_threads(args.threads)
     node = Node.from_args(MANIFEST, args)
-    node.install_signal_handlers()
     try:
-        runner = make_runner(args, node.log)
+        runner = make_runner(args, node.log)  # loading a model can take seconds: Ctrl-C interrupts it
+        node.install_signal_handlers()
         node.log.info("running %s", runner.label)
         PolicyNode(node, runner, args).run()
+    except KeyboardInterrupt:
+        node.log.info("interrupted while starting")
     finally:
         node.close()
     return 0
