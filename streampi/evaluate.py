@@ -64,6 +64,21 @@ def trained_instruction(checkpoint: str) -> str | None:
     return tasks[0] if len(tasks) == 1 else None
 
 
+def load_policy(checkpoint: str, instruction: str | None = None, **kw):
+    """``StreamPolicy`` for a checkpoint as it was trained: its number of views (the first
+    ``num_views`` of ``CAMERAS``) and, unless ``instruction`` is given, its training instruction."""
+    from streampi.checkpoint import load_config
+    from streampi.policy import StreamPolicy
+    from streampi.types import CAMERAS
+
+    views = load_config(checkpoint).num_views
+    policy = StreamPolicy.from_checkpoint(checkpoint, cameras=CAMERAS[:views], **kw)
+    text = instruction or trained_instruction(checkpoint)
+    if text:
+        policy.set_instruction(text)
+    return policy
+
+
 _WORKER: dict = {}
 
 
@@ -72,16 +87,8 @@ def _worker_init(cfg: EvalConfig) -> None:
 
     torch.set_num_threads(1)
     import sim
-    from streampi.policy import StreamPolicy
-    from streampi.types import CAMERAS
 
-    from streampi.checkpoint import load_config
-
-    views = load_config(cfg.checkpoint).num_views
-    policy = StreamPolicy.from_checkpoint(cfg.checkpoint, frames=cfg.frames, cache=cfg.cache, mode=cfg.mode, cameras=CAMERAS[:views])
-    text = cfg.instruction or trained_instruction(cfg.checkpoint)
-    if text:
-        policy.set_instruction(text)
+    policy = load_policy(cfg.checkpoint, cfg.instruction, frames=cfg.frames, cache=cfg.cache, mode=cfg.mode)
     _WORKER.update(cfg=cfg, policy=policy, env=sim.make(cfg.task, seed=cfg.seed, **dict(cfg.options)))
 
 
