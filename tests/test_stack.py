@@ -69,9 +69,16 @@ def _arm_state(probe, arm):
 def test_chunks_flow_and_simulated_arms_move(stack):
     p = stack.probe
     assert wait_for(lambda: _all_alive(stack), 90), f"nodes did not come up\n{stack.logs()}"
+    t_alive = time.monotonic()
+
+    def started():  # imports and model / scene loading done (slow on a loaded 2-core machine)
+        return all(p.status_of(n) and p.status_of(n).state != "starting" for n in NODES)
+
+    assert p.wait_for(started, 90), f"nodes did not finish starting\n{stack.logs()}"
     t_up = time.monotonic()
     assert p.wait_for(lambda: p.count("chunk") >= 3, 20), f"no chunks within 20 s of start-up\n{stack.logs()}"
-    print(f"nodes alive after {t_up - stack.started:.1f} s, 3 chunks {time.monotonic() - t_up:.1f} s later")
+    print(f"nodes alive after {t_alive - stack.started:.1f} s, started after {t_up - stack.started:.1f} s, "
+          f"3 chunks {time.monotonic() - t_up:.1f} s later")
     chunk = p.latest("chunk")
     assert chunk.source == "expert:shell_game" and chunk.actions.shape[1] == 14
     q0 = {a: _arm_state(p, a) for a in ("left", "right")}
