@@ -30,11 +30,15 @@ def test_tracks_a_joint_command(sim):
     assert np.all(err[[0, 1, 2, 7, 8, 9]] < 0.01) and np.all(err[[6, 13]] < 0.002), err
 
 
-def test_advance_keeps_30hz_time_exact(sim):
+def test_advance_keeps_30hz_and_200hz_time_exact(sim):
     sim.reset()
     for _ in range(30):
-        sim.advance(1 / 30)
+        sim.advance(1 / 30)  # 16 or 17 physics steps each, never drifting
     assert abs(sim.time - 1.0) < 1e-9
+    for _ in range(200):  # the executor's command rate: 2 or 3 steps each
+        sim.set_command(_pose())
+        sim.advance(1 / 200)
+    assert abs(sim.time - 2.0) < 1e-9 and sim.physics_steps == 1000
 
 
 def test_bad_commands_raise_and_keep_previous(sim):
