@@ -171,19 +171,19 @@ class ChunkExecutor:
     def tick(self, now: float, measured_state: Any) -> np.ndarray:
         """Advance to time ``now`` [s] and return the (14,) float64 joint command for it."""
         measured = _as_state(measured_state)
+        now = float(now)
         with self._lock:
-            if not self._initialized and measured is None:
-                raise ValueError("the executor starts from the measured state: need a finite (14,) vector")
+            if not self._initialized and (measured is None or not math.isfinite(now)):
+                raise ValueError("the executor starts from the measured state: need a finite (14,) vector and time")
             # after reset_estop(): re-initialise once at rest and given valid feedback (until then
             # the executor keeps holding its own state)
             if not self._initialized or (self._reinit and measured is not None and self._all_at_rest()):
                 for i, arm in enumerate(self._arms):
                     arm.reset(measured[arm_slice(_ARMS[i])])
                 self._initialized, self._reinit = True, False
-                if self._now is None or not math.isfinite(float(now)):
-                    self._now = float(now)
+                if self._now is None:
+                    self._now = now
                 self.counters["initialized"] += 1
-            now = float(now)
             t_prev = self._now
             if not math.isfinite(now) or now < t_prev:
                 self.counters["clock_backwards"] += 1
