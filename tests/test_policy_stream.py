@@ -150,15 +150,22 @@ def test_ten_thousand_sliding_steps_keep_positions_bounded_and_outputs_finite():
     model = random_model(cfg)
     T = 3
     policy = StreamPolicy(model, frames=T, cache="sliding", mode="stream", num_steps=1)
-    o = ObsStream(16, seed=0, instruction="go")()
+    stream = ObsStream(16, seed=0, instruction="go")
+    o, noise = stream(), stream.noise(cfg)
     bound = T * cfg.unit_len
     for i in range(10_000):
         o.timestamp = i / 30
-        chunk = policy.step(o)
+        chunk = policy.step(o, noise)
+        if i == 10:
+            settled = chunk.actions
         if i % 500 == 0 or i == 9_999:
             assert np.isfinite(chunk.actions).all()
             lo, hi = policy.cache_status()["positions"]
             assert lo == 0 and hi < bound
+        if i > 10 and i % 500 == 0:
+            # A constant input settles the recurrence after a few evictions; with growing or
+            # drifting positions the chunk would keep changing.
+            assert np.abs(chunk.actions - settled).max() < 1e-5, i
     status = policy.cache_status()
     assert status["steps"] == 10_000 and [e["seq"] for e in status["entries"]] == [9_997, 9_998, 9_999]
     assert int(policy._cache.pos.max()) < bound
