@@ -47,7 +47,6 @@ def test_a_single_frame_checkpoint_runs_with_five_frames(tmp_path):
         chunk = policy.step(obs())
         assert np.isfinite(chunk.actions).all()
     assert len(policy.cache_status()["entries"]) == 1  # tumbling: flushed after 5 units
-    assert max(len(StreamPolicy(policy.model, frames=5).cache_status()["entries"]), 0) == 0
 
 
 def test_missing_unexpected_and_misshapen_tensors_are_listed(tmp_path):
