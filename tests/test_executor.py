@@ -49,6 +49,32 @@ def test_smooth_chunks_are_tracked_within_tolerance(merge):
     assert ex.status()["mode"] == "tracking"
 
 
+def test_gripper_steps_do_not_disturb_joint_tracking():
+    """The gripper is slow (0.2 m/s): it has its own trajectory, so a policy snapping it shut
+    neither stretches nor brakes the joints of the same arm."""
+
+    def ref(t: float) -> np.ndarray:
+        q = wave(t)
+        q[6] = 0.07 if t % 1.0 < 0.5 else 0.0
+        return q
+
+    ex = ChunkExecutor(ExecutorConfig(check_collisions=False))
+    rec = Recorder(ex)
+    rec.tick(0.0, ref(0.0))
+    refs = [ref(0.0)]
+    for k in range(1, int(3.0 / PERIOD)):
+        t = k * PERIOD
+        if k % 20 == 0:
+            ex.submit(stream(ref, t - 0.05))
+        rec.tick(t)
+        refs.append(ref(t))
+    t, q = rec.arrays()
+    joints = np.arange(14) % 7 < 6
+    assert np.abs(q - np.asarray(refs))[t > 1.0][:, joints].max() < TRACKING_TOLERANCE
+    assert q[:, 6].min() < 0.005 and q[:, 6].max() > 0.065  # the gripper did open and close
+    assert limit_violations(t, q) == {"position": 0.0, "velocity": 0.0, "acceleration": 0.0}
+
+
 def test_latency_alignment_skips_actions_whose_time_has_passed():
     ex = ChunkExecutor(ExecutorConfig(merge="latest", check_collisions=False))
     ramp = lambda t: HOME + np.append([0.2 * t], np.zeros(13))  # noqa: E731

@@ -74,6 +74,10 @@ class ArmLimits:
             jerk=scale * np.append(params.JOINT_MAX_JERK, params.GRIPPER_MAX_JERK),
         )
 
+    def select(self, idx: slice) -> "ArmLimits":
+        """The limits of a subset of the DoFs (e.g. the joints or the gripper)."""
+        return ArmLimits(self.lower[idx], self.upper[idx], self.velocity[idx], self.acceleration[idx], self.jerk[idx])
+
     def target_box(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
         """Limits shrunk by ``margin`` on the joints (the gripper may use its full range)."""
         m = np.append(np.full(6, margin), 0.0)

@@ -25,11 +25,10 @@ from robot.executor.config import ArmLimits, ExecutorConfig
 from robot.executor.otg import ArmOTG
 from robot.executor.plan import Plan, merge_ensemble, merge_latest, merge_linear
 from robot.executor.validate import ChunkRejected, check_actions, check_timing, finite_number
-from streampi.types import STATE_DIM, arm_slice
+from streampi.types import ARM_DIM, STATE_DIM, arm_slice
 
 log = logging.getLogger("robot.executor")
 
-_ARMS = ("left", "right")
 PLAN_AHEAD_KNOTS = 60  # knots of the merged plan exposed in status()
 
 
@@ -55,7 +54,12 @@ class ChunkExecutor:
             self._kin, self._kin_error = _load_kinematics()
             if self._kin_error and self.cfg.cartesian:
                 raise RuntimeError(f"Cartesian mode needs robot.kinematics: {self._kin_error}")
-        self._arms = [ArmOTG(self.limits), ArmOTG(self.limits)]
+        # trajectory groups: (slice of the 14-dim vector, generator); per arm joints, then gripper
+        self._groups = [
+            (slice(o + lo, o + hi), ArmOTG(self.limits.select(slice(lo, hi))))
+            for o in (0, ARM_DIM)
+            for lo, hi in ((0, ARM_DIM - 1), (ARM_DIM - 1, ARM_DIM))
+        ]
         self._lock = threading.Lock()
         self.counters: collections.Counter[str] = collections.Counter()
         self._seq = 0
@@ -178,8 +182,8 @@ class ChunkExecutor:
             # after reset_estop(): re-initialise once at rest and given valid feedback (until then
             # the executor keeps holding its own state)
             if not self._initialized or (self._reinit and measured is not None and self._all_at_rest()):
-                for i, arm in enumerate(self._arms):
-                    arm.reset(measured[arm_slice(_ARMS[i])])
+                for s, g in self._groups:
+                    g.reset(measured[s])
                 self._initialized, self._reinit = True, False
                 if self._now is None:
                     self._now = now
@@ -196,7 +200,7 @@ class ChunkExecutor:
             self.counters["ticks"] += 1
             self._measured = measured
             self._step(t_prev, h)
-            self._command = np.concatenate([arm.p for arm in self._arms])
+            self._command = np.concatenate([g.p for _, g in self._groups])
             self._check_tracking()
             return self._command.copy()
 
@@ -221,15 +225,14 @@ class ChunkExecutor:
         if h <= 0.0:
             return
         if mode != "tracking":
-            for arm in self._arms:
-                arm.brake(h)
-            self._target = np.concatenate([arm.p for arm in self._arms])
+            for _, g in self._groups:
+                g.brake(h)
+            self._target = np.concatenate([g.p for _, g in self._groups])
             return
         p, v, a = self._target_state(t_prev + self.cfg.blend + self.cfg.lookahead)
         self._target = p
-        for i, arm in enumerate(self._arms):
-            s = arm_slice(_ARMS[i])
-            if not arm.track(p[s], v[s], a[s], h, self.cfg.blend):
+        for s, g in self._groups:
+            if not g.track(p[s], v[s], a[s], h, self.cfg.blend):
                 self.counters["safety_brakes"] += 1
 
     def _target_state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -255,7 +258,7 @@ class ChunkExecutor:
             self._latch(f"tracking error {err:.3f} > {lim}")
 
     def _all_at_rest(self) -> bool:
-        return all(arm.at_rest for arm in self._arms)
+        return all(g.at_rest for _, g in self._groups)
 
     # ------------------------------------------------------------------ safety
     def estop(self, reason: str = "requested") -> None:
@@ -316,7 +319,7 @@ class ChunkExecutor:
                 "estop": self._estop_reason is not None,
                 "estop_reason": self._estop_reason or "",
                 "command": self._command.tolist(),
-                "velocity": np.concatenate([a.v for a in self._arms]).tolist(),
+                "velocity": np.concatenate([g.v for _, g in self._groups]).tolist(),
                 "target": self._target.tolist(),
                 "measured": None if meas is None else meas.tolist(),
                 "tracking_error": err,

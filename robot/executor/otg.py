@@ -1,4 +1,8 @@
-"""One arm's jerk-limited online trajectory (ruckig) with a position-limit guarantee.
+"""Jerk-limited online trajectory (ruckig) for a group of DoFs, with a position-limit guarantee.
+
+The executor runs one group per arm for the six joints (time-synchronised, so a large move is a
+straight line in joint space) and one per gripper: in one problem the slow gripper would stretch
+every joint's motion to its own duration, and a gripper stop would brake the joints too.
 
 The executor owns the commanded trajectory (position, velocity, acceleration per DoF) and advances
 it each tick. A tracking step asks ruckig for the time-optimal trajectory from the current state to
@@ -17,31 +21,32 @@ import ruckig
 
 from robot.executor.config import ArmLimits
 
-DOF = 7
 _TOL = 1e-9  # numerical slack on the stop-extent check [rad or m]; brake() clips it away
 
 
 class ArmOTG:
     def __init__(self, limits: ArmLimits) -> None:
+        """``limits``: (n,) vectors for the n DoFs of this group."""
         self.limits = limits
-        self._otg = ruckig.Ruckig(DOF)
-        self._traj = ruckig.Trajectory(DOF)
+        self.dofs = n = len(limits.lower)
+        self._otg = ruckig.Ruckig(n)
+        self._traj = ruckig.Trajectory(n)
         self._track = self._input(ruckig.ControlInterface.Position)
         self._brake = self._input(ruckig.ControlInterface.Velocity)
-        self._brake.target_velocity = [0.0] * DOF
-        self._brake.target_acceleration = [0.0] * DOF
+        self._brake.target_velocity = [0.0] * n
+        self._brake.target_acceleration = [0.0] * n
         # Tracking: the target is the plan's state (p, v, a) `blend` seconds ahead, to be reached in
         # no less than `blend` (minimum_duration, which needs time synchronisation). Re-planning a
         # time-optimal reach-it-now trajectory every tick chatters at the acceleration limit
         # instead (bang-bang); with a 30-50 ms blend a smooth plan is followed to < 1 mrad.
         self._track.synchronization = ruckig.Synchronization.Time
         # The fastest stop lets every DoF stop on its own (shortest stopping distance).
-        self.p = np.zeros(DOF)
-        self.v = np.zeros(DOF)
-        self.a = np.zeros(DOF)
+        self.p = np.zeros(n)
+        self.v = np.zeros(n)
+        self.a = np.zeros(n)
 
     def _input(self, interface: "ruckig.ControlInterface") -> "ruckig.InputParameter":
-        inp = ruckig.InputParameter(DOF)
+        inp = ruckig.InputParameter(self.dofs)
         inp.control_interface = interface
         inp.synchronization = ruckig.Synchronization.No
         inp.max_velocity = self.limits.velocity.tolist()
@@ -52,8 +57,8 @@ class ArmOTG:
     def reset(self, position: np.ndarray) -> None:
         """Start at rest at ``position`` (clamped into the limits)."""
         self.p = np.clip(np.asarray(position, dtype=np.float64), self.limits.lower, self.limits.upper)
-        self.v = np.zeros(DOF)
-        self.a = np.zeros(DOF)
+        self.v = np.zeros(self.dofs)
+        self.a = np.zeros(self.dofs)
 
     @property
     def at_rest(self) -> bool:
@@ -70,7 +75,7 @@ class ArmOTG:
         return np.asarray(p), np.asarray(v), np.asarray(a)
 
     def stop_extent(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(7,) lowest and highest position the fastest stop from state (p, v, a) passes through."""
+        """(n,) lowest and highest position the fastest stop from state (p, v, a) passes through."""
         self._brake.current_position = p.tolist()
         self._brake.current_velocity = v.tolist()
         self._brake.current_acceleration = a.tolist()
