@@ -128,13 +128,9 @@ def press(page, label: str) -> None:
     page.get_by_role("button", name=label, exact=True).click(timeout=20e3)
 
 
-def dismiss_notifications(page) -> None:
-    """Close toasts such as 'Software WebGL rendering detected' (headless Chromium has no GPU)."""
-    for btn in page.locator(".mantine-Notification-closeButton").all():
-        try:
-            btn.click(timeout=2e3)
-        except Exception:
-            pass
+def hide_notifications(page) -> None:
+    """Hide toasts such as 'Software WebGL rendering detected' (headless Chromium has no GPU)."""
+    page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -147,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     w, h = (int(v) for v in args.size.split("x"))
     with open_page(args.url, w, h) as page:
         time.sleep(args.wait)
-        dismiss_notifications(page)
+        hide_notifications(page)
         time.sleep(0.5)
         page.screenshot(path=args.out)
     print(f"wrote {args.out}")

@@ -7,7 +7,9 @@ long the dashboard runs.
 
 Cached-frame thumbnails: the policy's cache status only names its entries (seq, capture timestamp).
 The dashboard keeps a short ring of small thumbnails of the frames it has already received and
-matches each cache entry to the frame with the nearest timestamp, so no image travels twice.
+matches each new cache entry to the frame with the nearest timestamp, so no image travels twice.
+A matched thumbnail is pinned for as long as its entry stays in the cache, so the ring only has to
+span the policy's latency, not the cache's time window.
 """
 from __future__ import annotations
 
@@ -27,8 +29,8 @@ TipFn = Callable[[np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class DashboardConfig:
-    frame_ring: int = 150  # thumbnails kept for cache matching: 5 s at 30 Hz (T=10 x delta=7 = 70 frames)
-    thumb_width: int = 96  # px
+    frame_ring: int = 300  # recent thumbnails to match new cache entries against: 10 s at 30 Hz
+    thumb_width: int = 80  # px
     thumb_camera: str = "front"  # which view stands for a cached unit
     match_tolerance: float = 0.02  # s; a cache entry and a frame further apart than this do not match
     plot_points: int = 300  # samples kept per plot series
@@ -165,6 +167,7 @@ class DashboardModel:
         self._lock = threading.Lock()
         self._frames: dict[str, Frame] = {}
         self._thumbs: deque[tuple[float, np.ndarray]] = deque(maxlen=config.frame_ring)
+        self._pinned: dict[tuple[int, float], np.ndarray] = {}  # (seq, timestamp) -> thumbnail of a cache entry
         self._cache = CacheView()
         self._state = np.full(STATE_DIM, np.nan, dtype=np.float32)
         self._state_stamp = {arm: float("nan") for arm in ARMS}
@@ -201,7 +204,7 @@ class DashboardModel:
             self._frames[camera] = Frame(image, float(timestamp), now, (prev.count if prev else 0) + 1)
             if thumb is not None:
                 if self._thumbs and timestamp < self._thumbs[-1][0]:
-                    self._thumbs.clear()  # the clock went back (sim reset / restart): old frames are void
+                    self._thumbs.clear()  # the clock went back (a restarted camera host): old frames are void
                 self._thumbs.append((float(timestamp), thumb))
             self._bump(f"image/{camera}")
         self.frame_event.set()
@@ -344,17 +347,21 @@ class DashboardModel:
         with self._lock:
             entries = self._cache.entries
             ring = list(self._thumbs)
-        if not ring:
-            return [Thumb(s, t, float("nan"), None) for s, t in entries]
+            pinned = dict(self._pinned)
         stamps = np.array([t for t, _ in ring])  # ascending
-        newest = stamps[-1]
+        newest = stamps[-1] if len(stamps) else float("nan")
         out = []
         for seq, ts in entries:
-            i = int(np.searchsorted(stamps, ts))
-            cands = [j for j in (i - 1, i) if 0 <= j < len(ring)]
-            j = min(cands, key=lambda k: abs(stamps[k] - ts))
-            hit = abs(stamps[j] - ts) <= self.config.match_tolerance
-            out.append(Thumb(seq, ts, float(newest - ts), ring[j][1] if hit else None))
+            img = pinned.get((seq, ts))
+            if img is None and len(ring):
+                i = int(np.searchsorted(stamps, ts))
+                j = min((k for k in (i - 1, i) if 0 <= k < len(ring)), key=lambda k: abs(stamps[k] - ts))
+                if abs(stamps[j] - ts) <= self.config.match_tolerance:
+                    img = ring[j][1]
+            out.append(Thumb(seq, ts, float(newest - ts), img))
+        with self._lock:  # pin what is in the cache now, forget what left it
+            if self._cache.entries == entries:
+                self._pinned = {(t.seq, t.timestamp): t.image for t in out if t.image is not None}
         return out
 
     def state(self) -> np.ndarray:

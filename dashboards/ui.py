@@ -1,8 +1,8 @@
 """The viser page: builds the layout once, then ``refresh()`` redraws what changed in the model.
 
 Layout: left panel = what the policy sees and remembers (three cameras, the KV-cache thumbnails);
-right panel = safety and controls (e-stop banner and buttons, instruction, cache reset, sim reset),
-node health; a panel below it holds the plots; the 3D scene shows both arms, the current and
+right panel = safety (e-stop banner and buttons), node health, controls (instruction, cache reset,
+sim reset); a panel below it holds the plots; the 3D scene shows both arms, the current and
 previous action chunk as gripper-tip trajectories and the path actually executed.
 
 Element ids/classes used by tests and users' scripts: ``#streampi-estop`` (``data-estop`` =
@@ -102,6 +102,13 @@ def add_rig(server: viser.ViserServer) -> None:
     server.initial_camera.look_at = (0.25, 0.0, 0.12)
 
 
+def display_size(image: np.ndarray, min_width: int = 192) -> np.ndarray:
+    """Small frames (96 px training size) repeated up by an integer factor so the page shows them at
+    a readable size without blurring; larger frames pass unchanged."""
+    k = -(-min_width // image.shape[1])  # ceil
+    return image if k <= 1 else np.repeat(np.repeat(image, k, axis=0), k, axis=1)
+
+
 def _jpeg_b64(image: np.ndarray, quality: int = 80) -> str:
     ok, buf = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
@@ -144,12 +151,14 @@ class DashboardUI:
         server.scene.configure_default_lights(cast_shadow=False)  # no shadows: cheap on any client
         add_rig(server)
 
-        # --- right (main) panel: safety first, then controls and health
+        # --- right (main) panel: safety first, then health, then the controls
         self._estop_html = gui.add_html(self._estop_banner(None))
         gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP).on_click(
             lambda _: self._run(lambda: controls.estop(True))
         )
         gui.add_button("Release e-stop", color="gray").on_click(lambda _: self._run(lambda: controls.estop(False)))
+        with gui.add_folder("Nodes", expand_by_default=True):
+            self._nodes_html = gui.add_html(self._nodes_table(0.0))
         with gui.add_folder("Policy", expand_by_default=True):
             self._instruction = gui.add_text("Instruction", "")
             gui.add_button("Send instruction").on_click(lambda _: self._run(lambda: controls.set_instruction(self._instruction.value)))
@@ -162,8 +171,6 @@ class DashboardUI:
                     lambda _: self._run(lambda: controls.sim_reset(str(self._task.value), int(self._seed.value)))
                 )
         self._message = gui.add_markdown(f"Robot namespace `{robot}`.")
-        with gui.add_folder("Nodes", expand_by_default=True):
-            self._nodes_html = gui.add_html(self._nodes_table(0.0))
 
         # --- left panel: cameras and the cache
         left = gui.add_panel()
@@ -187,7 +194,8 @@ class DashboardUI:
                     ),
                     title=label,
                     scales={"x": {"time": False}},
-                    aspect=2.5,
+                    axes=({}, {"size": 56}),  # room for 4-5 digit tick labels
+                    aspect=3.2,
                 )
         gui.main_panel.dock_right()
         plots.dock_below(gui.main_panel)
@@ -299,7 +307,7 @@ class DashboardUI:
                 if self._changed(f"image/{cam}", v):
                     f = self.model.frame(cam)
                     if f is not None:
-                        handle.image = f.image
+                        handle.image = display_size(f.image)
                         self.drawn[cam] += 1
             if self._changed("executor", v) or self._estop_state == "":
                 latched = self.model.estop_latched()

@@ -38,6 +38,21 @@ def test_cache_thumbnails_match_frames_by_timestamp():
     assert thumbs[1].image.shape[1] == m.config.thumb_width
 
 
+def test_matched_thumbnails_stay_pinned_while_in_the_cache():
+    m = DashboardModel(DashboardConfig(frame_ring=5))
+    for i in range(3):
+        m.on_image("front", _img(i), i / 30, i / 30)
+    m.on_cache_status({"policy": "x", "capacity": 2, "entries": [{"seq": 0, "timestamp": 2 / 30}]}, 0.1)
+    assert m.cache_thumbnails()[0].image is not None  # matched (the UI asks on every cache change)
+    for i in range(3, 40):  # a slow policy: its frame leaves the 5-frame ring
+        m.on_image("front", _img(i), i / 30, i / 30)
+    t = m.cache_thumbnails()[0]
+    assert t.image is not None and int(t.image[0, 0, 0]) == 2 and t.age == pytest.approx(37 / 30)
+    m.on_cache_status({"policy": "x", "capacity": 2, "entries": [{"seq": 1, "timestamp": 39 / 30}]}, 2.0)
+    m.cache_thumbnails()
+    assert list(m._pinned) == [(1, 39 / 30)]  # the evicted entry's thumbnail is dropped
+
+
 def test_thumbnails_only_from_the_thumb_camera_and_clock_reset_clears_ring():
     m = DashboardModel()
     m.on_image("left_wrist", _img(9), 1.0, 1.0)
@@ -45,8 +60,9 @@ def test_thumbnails_only_from_the_thumb_camera_and_clock_reset_clears_ring():
     assert m.cache_thumbnails()[0].image is None
     m.on_image("front", _img(5), 1.0, 1.0)
     assert m.cache_thumbnails()[0].image is not None
-    m.on_image("front", _img(6), 0.1, 1.1)  # sim reset: the clock went back
-    assert m.cache_thumbnails()[0].image is None
+    m.on_image("front", _img(6), 0.1, 1.1)  # the camera host restarted: its clock went back
+    m.on_cache_status({"policy": "tumbling", "capacity": 3, "entries": [{"seq": 1, "timestamp": 1.0}]}, 1.2)
+    assert m.cache_thumbnails()[0].image is None  # old frames are no match for new entries
 
 
 @pytest.mark.parametrize(
