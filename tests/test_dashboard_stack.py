@@ -34,7 +34,8 @@ def tiny_checkpoint(path) -> str:
         "state": {"q01": (home - 1.0).tolist(), "q99": (home + 1.0).tolist()},
         "actions": {"q01": (home - band).tolist(), "q99": (home + band).tolist()},
     }
-    checkpoint.save(path, random_model(micro_config(action_horizon=10)), stats)
+    # the prompt holds the sim task's instruction + 14 state tokens (byte tokenizer): ~110 tokens
+    checkpoint.save(path, random_model(micro_config(action_horizon=10, max_prompt_len=160)), stats)
     return str(path)
 
 
@@ -128,13 +129,18 @@ def test_page_estop_latches_the_executor(stack):
 
 def test_dashboard_survives_policy_restart(stack):
     page = stack.page
-    B.wait_for(lambda: B.node_row(page, "policy") == (True, 0), 30, what="policy up")
+    row = B.wait_for(lambda: (lambda r: r if r and r[0] else None)(B.node_row(page, "policy")), 30, what="policy up")
+    restarts0 = row[1]
+    print("policy row before the kill", row, "supervisor:", stack.node("policy"))
     pid = stack.node("policy")["pid"]
     dash_pid = stack.node("dashboard")["pid"]
     os.kill(pid, signal.SIGKILL)
-    B.wait_for(lambda: (B.node_row(page, "policy") or (None, 0))[1] >= 1 and B.node_row(page, "policy")[0], 90,
-               period=0.5, what="policy restarted and shown up again with 1 restart")
+    B.wait_for(lambda: (lambda r: r is not None and r[0] and r[1] >= restarts0 + 1)(B.node_row(page, "policy")), 90,
+               period=0.5, what="policy restarted and shown up again with one more restart")
     assert stack.node("dashboard")["pid"] == dash_pid  # the dashboard itself was not restarted
+    # the page counts restarts from liveliness tokens; the supervisor from its own bookkeeping
+    assert B.wait_for(lambda: B.node_row(page, "policy")[1] == stack.node("policy")["restarts"], 20,
+                      what="page restarts == supervisor restarts")
     # the restarted policy fills a fresh cache and the page follows it
     assert B.wait_for(lambda: _page_matches_recent_status(page, stack.probe), 60, period=0.1,
                       what="thumbnails follow the restarted policy")
