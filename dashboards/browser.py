@@ -79,7 +79,7 @@ def camera_images(page) -> dict[str, np.ndarray]:
         """(cams) => {
             const out = {};
             for (const cam of cams) {
-                const label = [...document.querySelectorAll("p")].find(e => e.textContent === cam);
+                const label = [...document.querySelectorAll("p")].find(e => e.textContent === cam);  // live only
                 const img = label && label.nextElementSibling && label.nextElementSibling.querySelector("img");
                 if (!img) continue;
                 const r = img.getBoundingClientRect();

@@ -399,6 +399,11 @@ class DashboardModel:
         with self._lock:
             return dict(self._executor)
 
+    def executor_age(self, now: float) -> float:
+        """Seconds since the last executor status (inf before the first)."""
+        with self._lock:
+            return now - self._executor_received if np.isfinite(self._executor_received) else float("inf")
+
     def estop_latched(self) -> bool | None:
         """The executor's e-stop state as it last reported it; None before any report."""
         with self._lock:

@@ -102,6 +102,9 @@ def add_rig(server: viser.ViserServer) -> None:
     server.initial_camera.look_at = (0.25, 0.0, 0.12)
 
 
+BAD_NEWS = ("rejected", "malformed", "drop", "stale", "skip", "error", "overrun")  # counter names shown per node
+
+
 def display_size(image: np.ndarray, min_width: int = 192) -> np.ndarray:
     """Small frames (96 px training size) repeated up by an integer factor so the page shows them at
     a readable size without blurring; larger frames pass unchanged."""
@@ -117,7 +120,7 @@ def _jpeg_b64(image: np.ndarray, quality: int = 80) -> str:
 
 
 class DashboardUI:
-    """Owns the viser handles; ``refresh(now)`` is called from one thread at ~30 Hz."""
+    """Owns the viser handles; ``refresh()`` runs on one thread (``run``), on every camera frame."""
 
     def __init__(
         self,
@@ -130,6 +133,7 @@ class DashboardUI:
         arms: ArmsScene | None = None,
         clock: Callable[[], float] = time.monotonic,
         scene_hz: float = 15.0,
+        stale_after: float = 2.0,
     ) -> None:
         self.server = server
         self.model = model
@@ -137,6 +141,7 @@ class DashboardUI:
         self.arms = arms
         self.clock = clock
         self.scene_hz = scene_hz  # arm poses in the 3D view; the cameras refresh at the full rate
+        self.stale_after = stale_after  # s without executor status -> the banner says so
         self._drawn: dict[str, int] = {}
         self._last: dict[str, float] = {}
         self._thumb_b64: dict[tuple[int, float], str] = {}
@@ -268,7 +273,8 @@ class DashboardUI:
         rows = []
         for name, h in sorted(self.model.nodes().items()):
             dot = "#1d8a3a" if h.alive else "#c8102e"
-            counters = {k: v for k, v in h.status.items() if isinstance(v, (int, float)) and ("malformed" in k or "drop" in k)}
+            counters = {k: v for k, v in h.status.items()  # the bad-news counters of its heartbeat
+                        if isinstance(v, (int, float)) and not isinstance(v, bool) and v and any(w in k for w in BAD_NEWS)}
             extra = ", ".join(f"{k} {v:g}" for k, v in sorted(counters.items())) or ""
             rows.append(
                 f'<tr data-node="{html.escape(name)}" data-alive="{int(h.alive)}"><td><span style="color:{dot}">●</span> '
@@ -309,18 +315,21 @@ class DashboardUI:
                     if f is not None:
                         handle.image = display_size(f.image)
                         self.drawn[cam] += 1
-            if self._changed("executor", v) or self._estop_state == "":
-                latched = self.model.estop_latched()
-                state = {None: "unknown", True: "latched", False: "armed"}[latched]
-                if state != self._estop_state:
-                    self._estop_state = state
-                    self._estop_html.content = self._estop_banner(latched)
+            # the banner shows what the executor reports, and "no status" once its reports stop
+            stale = not self.model.executor_age(now) < self.stale_after
+            latched = None if stale else self.model.estop_latched()
+            state = {None: "unknown", True: "latched", False: "armed"}[latched]
+            if state != self._estop_state:
+                self._estop_state = state
+                self._estop_html.content = self._estop_banner(latched)
             # redraw the cache on a change, when a frame arrives that an unmatched entry may be waiting
-            # for (the cache status can overtake its frame), and once a second for the ages
-            thumb_frame = self._changed("thumb_frame", {"thumb_frame": v.get(f"image/{self.model.config.thumb_camera}", 0)})
+            # for (a cache status can overtake its frame), and once a second for the ages
+            thumb_version = v.get(f"image/{self.model.config.thumb_camera}", 0)
+            new_thumb = thumb_version != self._drawn.get("thumb_frame")
             if self._due("cache", now, 0.1) and (
-                self._changed("cache", v) or (self._cache_unmatched and thumb_frame) or self._due("cache_age", now, 1.0)
+                self._changed("cache", v) or (self._cache_unmatched and new_thumb) or self._due("cache_age", now, 1.0)
             ):
+                self._drawn["thumb_frame"] = thumb_version
                 thumbs = self.model.cache_thumbnails()
                 self._cache_unmatched = any(t.image is None for t in thumbs)
                 self._cache_html.content = self._cache_block(thumbs)
@@ -334,6 +343,10 @@ class DashboardUI:
                 self._draw_plots(now)
             if self._due("nodes", now, 0.5):
                 self._nodes_html.content = self._nodes_table(now)
+                for cam, handle in self._cams.items():  # a frozen feed must not look live
+                    label = f"{cam} (no new frame)" if self.model.camera_stale(cam, now) else cam
+                    if handle.label != label:
+                        handle.label = label
             if self._changed("instruction", v) and not self._instruction.value:
                 self._instruction.value = self.model.instruction()
 
