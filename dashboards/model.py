@@ -21,7 +21,7 @@ from typing import Any, Callable, Sequence
 import cv2
 import numpy as np
 
-from streampi.types import ARM_DIM, ARMS, CAMERAS, STATE_DIM, arm_slice
+from streampi.types import ARM_DIM, CAMERAS, STATE_DIM, arm_slice
 
 # (N, 14) joint vectors -> (N, 2, 3) gripper-tip positions in the world frame, left arm first.
 TipFn = Callable[[np.ndarray], np.ndarray]
@@ -170,7 +170,6 @@ class DashboardModel:
         self._pinned: dict[tuple[int, float], np.ndarray] = {}  # (seq, timestamp) -> thumbnail of a cache entry
         self._cache = CacheView()
         self._state = np.full(STATE_DIM, np.nan, dtype=np.float32)
-        self._state_stamp = {arm: float("nan") for arm in ARMS}
         self._chunk: ChunkView | None = None
         self._prev_chunk: ChunkView | None = None
         self._path: deque[np.ndarray] = deque(maxlen=config.path_points)  # (2, 3) each
@@ -215,7 +214,6 @@ class DashboardModel:
             raise ValueError(f"joint state of one arm must have {ARM_DIM} values, got {q.shape}")
         with self._lock:
             self._state[arm_slice(arm)] = q
-            self._state_stamp[arm] = float(timestamp)
             self._bump("state")
             sample_path = (
                 self.tip_fn is not None

@@ -1,7 +1,8 @@
 """``python -m dashboards.soak --minutes 10``: does the dashboard keep up at 30 Hz without growing?
 
 Runs the dashboard node as its own process against synthetic stack traffic over real Zenoh
-(``dashboards.traffic``: three 224 px cameras at 30 Hz, raw RGB like the sim node or JPEG, arm states, chunks + cache status
+(``dashboards.traffic``: three 224 px cameras at 30 Hz, raw RGB like the sim node or JPEG, arm
+states, chunks + cache status
 every 5 frames, executor status), with a headless Chromium page connected the whole time (the page
 is what makes viser send every frame). Every ``--every`` seconds it samples the dashboard's RSS and
 CPU, the frames it received and drew (from its heartbeat) and the frames the page displayed.
@@ -32,7 +33,8 @@ ROBOT = "soak"
 FRAME_COUNTER_JS = """() => {
     window.__frames = 0;
     new MutationObserver(ms => { for (const m of ms) {
-        if (m.type === "attributes" && m.target.tagName === "IMG" && m.target.src.startsWith("blob:")) window.__frames++;
+        const t = m.target;
+        if (m.type === "attributes" && t.tagName === "IMG" && t.src.startsWith("blob:")) window.__frames++;
         if (m.type === "childList") for (const n of m.addedNodes) if (n.tagName === "IMG") window.__frames++;
     } }).observe(document.body, {subtree: true, childList: true, attributes: true, attributeFilter: ["src"]});
 }"""
@@ -157,9 +159,9 @@ def run(minutes: float, every: float, browser: bool, out_dir: Path | None, hz: f
                     "load1": round(os.getloadavg()[0], 2),  # the machine's load: shared with other work
                 })
                 s = samples[-1]
-                print(f"{s['t']:7.1f} s  RSS {s['rss_mb']:7.1f} MB  cpu {s['cpu_pct']:5.1f} %  sent {s['sent_hz']:5.1f}  "
-                      f"recv {s['recv_hz']:5.1f}  drawn {s['drawn_hz']:5.1f}  page {s['page_hz']:5.1f} Hz  load {s['load1']}",
-                      flush=True)
+                print(f"{s['t']:7.1f} s  RSS {s['rss_mb']:7.1f} MB  cpu {s['cpu_pct']:5.1f} %  "
+                      f"sent {s['sent_hz']:5.1f}  recv {s['recv_hz']:5.1f}  drawn {s['drawn_hz']:5.1f}  "
+                      f"page {s['page_hz']:5.1f} Hz  load {s['load1']}", flush=True)
             prev = cur
             if now >= end or proc.poll() is not None:
                 break
@@ -206,7 +208,8 @@ def run(minutes: float, every: float, browser: bool, out_dir: Path | None, hz: f
         [[minutes, summary["rss_after_1min_mb"], summary["rss_end_mb"], slope, summary["mean_recv_hz"],
           summary["mean_drawn_hz"], summary["mean_page_hz"], summary["mean_cpu_pct"]]],
     )
-    cmd = f"python -m dashboards.soak --minutes {minutes:g} --encoding {encoding}" + ("" if browser else " --no-browser")
+    cmd = f"python -m dashboards.soak --minutes {minutes:g} --encoding {encoding}"
+    cmd += "" if browser else " --no-browser"
     path = report.write("dashboard_soak", {"summary": summary, "samples": samples}, table, cmd, out_dir)
     _plot(samples, path.with_suffix(".png"), f"dashboard soak: 3 cameras x 224 px {encoding} at {hz:g} Hz"
           + (", headless Chromium page connected" if browser else ""))

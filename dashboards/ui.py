@@ -166,7 +166,9 @@ class DashboardUI:
             self._nodes_html = gui.add_html(self._nodes_table(0.0))
         with gui.add_folder("Policy", expand_by_default=True):
             self._instruction = gui.add_text("Instruction", "")
-            gui.add_button("Send instruction").on_click(lambda _: self._run(lambda: controls.set_instruction(self._instruction.value)))
+            gui.add_button("Send instruction").on_click(
+                lambda _: self._run(lambda: controls.set_instruction(self._instruction.value))
+            )
             gui.add_button("Reset cache").on_click(lambda _: self._run(controls.reset_cache))
         if controls.sim_reset is not None:
             with gui.add_folder("Simulator", expand_by_default=True):
@@ -211,7 +213,8 @@ class DashboardUI:
         for which in ("previous", "current", "executed"):
             for arm in ("left", "right"):
                 self._lines[which, arm] = server.scene.add_line_segments(
-                    f"/chunk/{which}/{arm}", empty, (0, 0, 0), thickness=0.008 if which == "current" else 0.004, visible=False
+                    f"/chunk/{which}/{arm}", empty, (0, 0, 0),
+                    thickness=0.008 if which == "current" else 0.004, visible=False,
                 )
 
     # ---------------------------------------------------------------- controls
@@ -260,11 +263,13 @@ class DashboardUI:
         live = {(t.seq, t.timestamp) for t in thumbs}
         self._thumb_b64 = {k: v for k, v in self._thumb_b64.items() if k in live}  # bounded memo
         kind = str(cache.extra.get("cache", cache.policy))  # "tumbling" | "sliding" | "none (scripted expert)"
+        chunk, _ = self.model.chunks()
+        chunk_txt = "" if chunk is None else html.escape(f" · chunks: {chunk.source}, H={len(chunk.actions)}")
         return (
             f'<div id="streampi-cache" data-count="{len(thumbs)}" data-policy="{html.escape(kind)}" '
             f'style="padding:0 8px;font-size:12px"><div style="margin:4px 0"><b>KV cache: {html.escape(kind)}</b> · '
             f"{len(thumbs)}/{cache.capacity} units · last update: <b>{html.escape(cache.event or '—')}</b><br/>"
-            f'<span style="color:#666">{html.escape(cache.policy)}</span></div>'
+            f'<span style="color:#666">{html.escape(cache.policy)}{chunk_txt}</span></div>'
             f'<div style="display:flex;flex-wrap:wrap;gap:4px">{"".join(cells)}</div>'
             f'<div style="color:#666;margin-top:2px">oldest → newest; age relative to the newest frame</div></div>'
         )
@@ -273,11 +278,14 @@ class DashboardUI:
         rows = []
         for name, h in sorted(self.model.nodes().items()):
             dot = "#1d8a3a" if h.alive else "#c8102e"
-            counters = {k: v for k, v in h.status.items()  # the bad-news counters of its heartbeat
-                        if isinstance(v, (int, float)) and not isinstance(v, bool) and v and any(w in k for w in BAD_NEWS)}
+            counters = {  # the bad-news counters of its heartbeat
+                k: v for k, v in h.status.items()
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and v and any(w in k for w in BAD_NEWS)
+            }
             extra = ", ".join(f"{k} {v:g}" for k, v in sorted(counters.items())) or ""
             rows.append(
-                f'<tr data-node="{html.escape(name)}" data-alive="{int(h.alive)}"><td><span style="color:{dot}">●</span> '
+                f'<tr data-node="{html.escape(name)}" data-alive="{int(h.alive)}">'
+                f'<td><span style="color:{dot}">●</span> '
                 f"{html.escape(name)}</td><td>{'up' if h.alive else 'DOWN'} {format_age(now - h.since)}</td>"
                 f"<td>{max(0, h.appearances - 1)}</td><td>{html.escape(extra)}</td></tr>"
             )
@@ -286,7 +294,8 @@ class DashboardUI:
         return (
             '<div id="streampi-nodes" style="padding:0 8px;font-size:12px"><table style="width:100%">'
             "<tr><th align=left>node</th><th align=left>state</th><th align=left>restarts</th>"
-            f"<th align=left>counters</th></tr>{''.join(rows) or '<tr><td colspan=4>no node seen yet</td></tr>'}</table>"
+            f"<th align=left>counters</th></tr>{''.join(rows) or '<tr><td colspan=4>no node seen yet</td></tr>'}"
+            "</table>"
             f"<div>malformed messages seen here: {html.escape(own_txt)}</div></div>"
         )
 

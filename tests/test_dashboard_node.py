@@ -2,7 +2,6 @@
 real Zenoh session (``dashboards.traffic``) reach the model; the page's controls publish; garbage
 is counted and survived."""
 import threading
-import time
 
 import numpy as np
 import pytest
