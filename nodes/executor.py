@@ -7,6 +7,7 @@ executor's own status goes out on ``executor/status`` at 10 Hz for the dashboard
 from __future__ import annotations
 
 import argparse
+import collections
 import threading
 
 import numpy as np
@@ -47,6 +48,7 @@ class ExecutorNode:
     def __init__(self, node: Node, config: ExecutorConfig) -> None:
         self.node, self.config = node, config
         self.executor = ChunkExecutor(config)
+        self._carried: collections.Counter = collections.Counter()  # counters of executors replaced at resets
         self._lock = threading.Lock()
         self._state = np.full(STATE_DIM, np.nan)
         self._state_at = {a: -1.0 for a in ARMS}
@@ -90,9 +92,15 @@ class ExecutorNode:
                 self.node.count("state_stale_ticks")
             return self._state.copy()
 
+    def counters(self, current: dict) -> dict:
+        """The executor's counters since the node started (executors are replaced at episode resets)."""
+        with self._lock:
+            return dict(self._carried + collections.Counter(current))
+
     def info(self) -> dict:
         st = self.executor.status()
-        return {"mode": st["mode"], "estop": st["estop"], "counters": st["counters"], "chunk": st["chunk"]}
+        return {"mode": st["mode"], "estop": st["estop"], "counters": self.counters(st["counters"]),
+                "chunk": st["chunk"]}
 
     def run(self) -> None:
         rate, seq, last_status = Rate(self.config.control_hz), 0, 0.0
@@ -108,6 +116,8 @@ class ExecutorNode:
                     ref = self._chunk_ref
                 if restart:  # the sim reset the arms: start over from where they are now
                     old = self.executor
+                    with self._lock:
+                        self._carried.update(old.counters)
                     self.executor = ChunkExecutor(self.config)
                     if old.estopped:
                         self.executor.estop("kept across an episode reset")
@@ -121,6 +131,7 @@ class ExecutorNode:
                 if t - last_status >= 0.1:  # status() copies the plan ahead: not every tick
                     last_status = t
                     st = self.executor.status()
+                    st["counters"] = self.counters(st["counters"])
                     st["loop_overruns"] = rate.overruns
                     self.node.state = st["mode"]
                     self.status_pub.put(M.Status(self.node.name, t, st["mode"], st["counters"], st))

@@ -230,7 +230,13 @@ def test_estop_from_the_terminal_latches_and_releases(stack):
 def test_kill_policy_executor_holds_supervisor_restarts_chunks_resume(stack):
     p = stack.probe
     assert wait_for(lambda: _all_alive(stack), 60)
-    assert p.wait_for(lambda: p.latest("executor_status").state == "tracking", 20)
+    # kill early in an episode: an episode reset restarts the executor (mode idle), which would hold
+    # the arms too but not exercise the watchdog
+    n = p.count("episode")
+    assert p.wait_for(lambda: p.count("episode") > n, 30)
+    t_episode = p.arrivals("episode")[-1][0]
+    assert p.wait_for(lambda: any(t > t_episode + 0.3 and m.state == "tracking"  # the restarted executor
+                                  for t, m in p.arrivals("executor_status")), 20)
     old = stack.node("policy")
     os.kill(old["pid"], signal.SIGKILL)
     t_kill = time.monotonic()
