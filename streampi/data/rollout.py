@@ -13,9 +13,11 @@ from typing import Callable
 
 import numpy as np
 
+from robot.piper import params
 from streampi.types import CONTROL_HZ, ActionChunk, Observation
 
 ChunkSource = Callable[[Observation], ActionChunk]
+_LOWER, _UPPER = params.state_lower(), params.state_upper()
 
 
 @dataclass(frozen=True)
@@ -28,6 +30,9 @@ class RolloutConfig:
     # The executor tracks its plan this far ahead of now: compensates the position servos' lag
     # (with 0 the scripted expert misses its shell-game grasps; 2 frames make it succeed).
     lookahead: float = 2.0 / CONTROL_HZ
+    # Clip chunks to the joint / gripper limits before submitting: a learned policy overshoots
+    # them slightly (e.g. gripper 0.08 m for "fully open"), which the executor would refuse.
+    clip_to_limits: bool = True
     stop_on_success: bool = True
     extra_frames: int = 0  # frames kept after success (lets a recorded demo show the outcome)
 
@@ -71,6 +76,8 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
             chunk = source(obs)
             result.chunk_times.append(time.perf_counter() - t)
             chunk_start = f
+            if cfg.clip_to_limits:
+                chunk.actions = np.clip(chunk.actions, _LOWER, _UPPER).astype(np.float32)
             if executor is not None and not executor.submit(chunk, now=sim.time):
                 result.rejected += 1
             step = cfg.interval if cfg.jitter is None else int(rng.integers(cfg.jitter[0], cfg.jitter[1] + 1))
