@@ -71,7 +71,7 @@ def test_e2e_smoke_run_writes_every_field(tmp_path):
     (run,) = doc["runs"]
     for key in ("reaction_ms", "capture_to_step_start_ms", "step_ms", "publish_to_first_command_ms",
                 "command_obs_age_ms", "chunk_interval_ms", "newer_frames_at_step_start", "chunks", "commands",
-                "delta", "startup_s", "sim_status", "policy_status", "executor_status", "sim_real_time_factor"):
+                "delta", "startup_s", "node_cpu_percent", "sim_status", "policy_status", "executor_status", "sim_real_time_factor"):
         assert key in run, key
     assert run["delta"] == 3 and run["commands"] > 0
     assert {"reaction_p50_ms", "best_p50_ms", "met"} <= set(doc["target"])

@@ -11,7 +11,8 @@ from streampi.bench import latency, page, report
 from streampi.model import StreamPI, preset
 
 STAT_KEYS = {"n", "mean", "std", "min", "median", "p90", "p99", "max"}
-RESULT_KEYS = {"preset", "frames", "cache", "mode", "trials", "step_ms", "preprocess_ms", "encode_ms", "denoise_ms",
+RESULT_KEYS = {"preset", "frames", "cache", "mode", "trials", "step_ms", "step_cpu_ms", "preprocess_ms", "encode_ms",
+               "denoise_ms",
                "cycle_ms", "by_fill_ms", "tokens_per_frame", "kv_bytes_per_frame", "cache_bytes_per_frame",
                "cache_bytes_allocated", "memory"}
 
@@ -32,14 +33,15 @@ def smoke(tmp_path_factory):
 def test_latency_json_has_every_field(smoke):
     _, doc = smoke
     for key in ("benchmark", "command", "machine", "table", "presets", "frames", "trials", "threads", "device",
-                "loadavg_start", "loadavg_end", "wall_s", "paper_ms", "results", "targets", "profiles"):
+                "loadavg_start", "loadavg_end", "wall_s", "paper_ms", "results", "targets", "targets_metric",
+                "targets_by_metric", "profiles"):
         assert key in doc, key
     assert doc["threads"] == 1 and doc["frames"] == [1, 3]
     assert len(doc["results"]) == 2 * 2 * 2  # caches x modes x T
     for r in doc["results"]:
         assert RESULT_KEYS <= set(r), RESULT_KEYS - set(r)
         assert r["trials"] == 2
-        for k in ("step_ms", "preprocess_ms", "encode_ms", "denoise_ms", "cycle_ms"):
+        for k in ("step_ms", "step_cpu_ms", "preprocess_ms", "encode_ms", "denoise_ms", "cycle_ms"):
             assert set(r[k]) == STAT_KEYS, k
         assert r["step_ms"]["n"] == 2  # one full-window step per trial
         assert r["cycle_ms"]["n"] == 2 * (r["frames"] if r["cache"] == "tumbling" else 1)
@@ -50,6 +52,9 @@ def test_latency_json_has_every_field(smoke):
     assert {(t["preset"], t["cache"]) for t in doc["targets"]} == {("tiny", "tumbling"), ("tiny", "sliding")}
     for t in doc["targets"]:
         assert {"stream_ratio", "stream_met", "recompute_ratio", "recompute_met"} <= set(t)
+    assert doc["targets_metric"] == "step_cpu_ms median"  # 1 thread on CPU: the load-robust metric
+    assert doc["targets"] == doc["targets_by_metric"][doc["targets_metric"]]
+    assert set(doc["targets_by_metric"]) == {"step_ms mean", "step_ms median", "step_cpu_ms median"}
     assert len(doc["profiles"]) == 3 and all("Self CPU" in p for p in doc["profiles"].values())
 
 

@@ -26,6 +26,7 @@ accepted; latency does not depend on the weights.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -130,6 +131,19 @@ def analyse(chunks: list[tuple[float, Any]], commands: list[Any], frames: list[A
     }
 
 
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a process so far (Linux /proc), None if it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def node_cpu(stack: Any) -> dict[str, float | None]:
+    return {n["name"]: cpu_seconds(n["pid"]) if n.get("pid") else None for n in stack.status()["nodes"]}
+
+
 def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) -> dict:
     from nodes.probe import LaunchedStack, Probe
 
@@ -148,12 +162,15 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
             raise RuntimeError(f"no executor command from a policy chunk within {args.startup} s:\n{stack.logs()}")
         startup = time.monotonic() - started
         time.sleep(args.settle)
-        t0 = time.monotonic()
+        cpu0, t0 = node_cpu(stack), time.monotonic()
         time.sleep(args.duration)
-        t1 = time.monotonic()
+        cpu1, t1 = node_cpu(stack), time.monotonic()
         time.sleep(0.3)
         res = analyse(probe.arrivals("chunk"), probe.messages("arm_command"), probe.messages("image"), t0, t1)
         res.update(delta=delta, startup_s=startup, duration_s=t1 - t0)
+        # share of one core each node used while measured: where the 2 shared cores went
+        res["node_cpu_percent"] = {n: round((cpu1[n] - cpu0[n]) / (t1 - t0) * 100, 1)
+                                   for n in cpu0 if cpu0[n] is not None and cpu1.get(n) is not None}
         for node in ("sim", "policy", "executor"):
             st = probe.status_of(node)
             res[f"{node}_status"] = {"state": st.state, "counters": dict(st.counters)} if st else None

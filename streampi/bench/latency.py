@@ -56,16 +56,16 @@ class Case:
         """One sample: a step (sliding) or a whole cycle of T steps (tumbling); records every step."""
         for _ in range(self.frames if self.cache == "tumbling" else 1):
             obs = frames.next()
-            t0 = time.perf_counter()
+            c0, t0 = time.thread_time(), time.perf_counter()
             chunk = self.policy.step(obs)
-            wall = time.perf_counter() - t0
-            self.samples.append({"fill": len(chunk.cache_frames), "step_s": wall,
+            wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+            self.samples.append({"fill": len(chunk.cache_frames), "step_s": wall, "step_cpu_s": cpu,
                                  **{k: chunk.timings[k] for k in TIMING_KEYS}})
 
     def warm_up(self, frames: "Frames", extra: int) -> None:
         """Fill the window (sliding) or run whole cycles (tumbling), leaving the next step at a cycle start."""
         self.policy.reset()
-        steps = self.frames * (1 + extra) if self.cache == "tumbling" else self.frames + extra
+        steps = self.frames * max(1, extra) if self.cache == "tumbling" else self.frames + extra
         for _ in range(steps):
             self.policy.step(frames.next())
 
@@ -141,6 +141,7 @@ def result(case: Case, model: StreamPI) -> dict[str, Any]:
         "preset": case.preset, "frames": case.frames, "cache": case.cache, "mode": case.mode,
         "trials": len(full),
         "step_ms": _ms(full, "step_s"),
+        "step_cpu_ms": _ms(full, "step_cpu_s"),
         "preprocess_ms": _ms(full, "preprocess_s"),
         "encode_ms": _ms(full, "encode_s"),
         "denoise_ms": _ms(full, "denoise_s"),
@@ -152,18 +153,18 @@ def result(case: Case, model: StreamPI) -> dict[str, Any]:
     return out
 
 
-def ratios(results: list[dict], presets: list[str], frames: list[int]) -> list[dict]:
+def ratios(results: list[dict], presets: list[str], frames: list[int], metric: str = "step_ms", stat: str = "mean") -> list[dict]:
     """The two target ratios per preset and cache policy (T_lo = smallest T, T_hi = largest)."""
     lo, hi = min(frames), max(frames)
     out = []
-    pick = {(r["preset"], r["cache"], r["mode"], r["frames"]): r["step_ms"]["mean"] for r in results}
+    pick = {(r["preset"], r["cache"], r["mode"], r["frames"]): r[metric][stat] for r in results}
     for p in presets:
         for cache in CACHES:
             s_lo, s_hi = pick.get((p, cache, "stream", lo)), pick.get((p, cache, "stream", hi))
             r_hi = pick.get((p, cache, "recompute", hi))
             if s_lo is None or s_hi is None:
                 continue
-            row = {"preset": p, "cache": cache, "t_lo": lo, "t_hi": hi,
+            row = {"preset": p, "cache": cache, "t_lo": lo, "t_hi": hi, "metric": f"{metric} {stat}",
                    "stream_ratio": s_hi / s_lo, "stream_target": TARGET_STREAM_RATIO,
                    "stream_met": s_hi / s_lo <= TARGET_STREAM_RATIO}
             if r_hi is not None:
@@ -173,21 +174,23 @@ def ratios(results: list[dict], presets: list[str], frames: list[int]) -> list[d
     return out
 
 
-def table(results: list[dict]) -> str:
-    base = {(r["preset"], r["cache"], r["mode"]): r["step_ms"]["mean"] for r in results if r["frames"] == min(x["frames"] for x in results)}
+def table(results: list[dict], metric: tuple[str, str] = ("step_ms", "mean")) -> str:
+    m, s = metric
+    base = {(r["preset"], r["cache"], r["mode"]): r[m][s] for r in results if r["frames"] == min(x["frames"] for x in results)}
     rows = []
     for r in results:
         st, enc, den = r["step_ms"], r["encode_ms"], r["denoise_ms"]
-        rel = st["mean"] / base[(r["preset"], r["cache"], r["mode"])] if (r["preset"], r["cache"], r["mode"]) in base else float("nan")
+        rel = r[m][s] / base[(r["preset"], r["cache"], r["mode"])] if (r["preset"], r["cache"], r["mode"]) in base else float("nan")
         mem = r.get("memory", {})
         peak = mem.get("cuda_peak_bytes", mem.get("step_rss_growth_bytes"))
         rows.append([r["preset"], r["cache"], r["mode"], r["frames"], r["trials"],
-                     f"{st['mean']:.1f} ± {st['std']:.1f}", f"{enc['mean']:.1f}", f"{den['mean']:.1f}",
+                     f"{st['mean']:.1f} ± {st['std']:.1f}", f"{st['median']:.1f}", f"{r['step_cpu_ms']['median']:.1f}",
+                     f"{enc['mean']:.1f}", f"{den['mean']:.1f}",
                      f"{r['cycle_ms']['mean']:.1f}", f"{rel:.2f}", PAPER_MS.get(r["frames"], "") if r["mode"] == "stream" else "",
                      f"{r['kv_bytes_per_frame'] / 1024:.0f}", "" if peak is None else f"{peak / 2**20:.1f}"])
     return report.format_table(
-        ["preset", "cache", "mode", "T", "n", "step ms (mean ± std)", "encode ms", "denoise ms", "cycle ms",
-         "× T_min", "paper ms", "KV KiB/frame", "peak MiB"], rows)
+        ["preset", "cache", "mode", "T", "n", "step ms (mean ± std)", "median", "CPU ms (median)", "encode ms", "denoise ms", "cycle ms",
+         f"× T_min ({m.replace('_ms', '')} {s})", "paper ms", "KV KiB/frame", "peak MiB"], rows)
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -197,7 +200,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--caches", default=",".join(CACHES))
     p.add_argument("--modes", default=",".join(MODES))
     p.add_argument("--trials", type=int, default=20, help="timed samples per configuration (rounds)")
-    p.add_argument("--warmup", type=int, default=2, help="extra warm-up steps (sliding) / cycles (tumbling)")
+    p.add_argument("--warmup", type=int, default=1, help="extra warm-up steps (sliding) / cycles (tumbling, min 1)")
     p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (0: leave the default)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--dtype", choices=("float32", "bfloat16"), default="float32")
@@ -236,9 +239,10 @@ def main(argv: list[str]) -> int:
                  for cache in args.caches for mode in args.modes for T in args.frames]
         for case in cases:
             case.warm_up(frames, args.warmup)
-        for _ in range(args.trials):  # round-robin: one sample of every case per round
+        for n in range(args.trials):  # round-robin: one sample of every case per round
             for i in rng.permutation(len(cases)):
                 cases[i].trial(frames)
+            print(f"{name}: round {n + 1}/{args.trials} done ({time.monotonic() - t_start:.0f} s)", flush=True)
         for case in cases:
             res = result(case, model)
             if not args.no_memory:
@@ -252,20 +256,30 @@ def main(argv: list[str]) -> int:
                 if key in by:
                     profiles[by[key].name] = profile(by[key], frames, args.profile_steps)
         del cases, model
-    checks = ratios(results, args.presets, args.frames)
-    text = table(results) + "\n"
-    for c in checks:
-        text += (f"\n{c['preset']}/{c['cache']}: stream T={c['t_hi']}/T={c['t_lo']} = {c['stream_ratio']:.2f} "
-                 f"(target <= {c['stream_target']:.2f}: {'met' if c['stream_met'] else 'MISSED'})")
-        if "recompute_ratio" in c:
-            text += (f"; recompute/stream at T={c['t_hi']} = {c['recompute_ratio']:.2f} "
-                     f"(target >= {c['recompute_target']:.1f}: {'met' if c['recompute_met'] else 'MISSED'})")
+    # On a shared CPU, wall time mostly measures how often the process was descheduled; with one
+    # torch thread the step's own CPU time (thread_time) is the load-robust cost. Both are reported.
+    metrics = [("step_ms", "mean"), ("step_ms", "median")]
+    if device.type == "cpu" and torch.get_num_threads() == 1:
+        metrics.append(("step_cpu_ms", "median"))
+    by_metric = {f"{m} {s}": ratios(results, args.presets, args.frames, m, s) for m, s in metrics}
+    headline = f"{metrics[-1][0]} {metrics[-1][1]}"
+    checks = by_metric[headline]
+    text = table(results, metrics[-1]) + "\n"
+    for label, rows in by_metric.items():
+        for c in rows:
+            text += (f"\n[{label}{' (headline)' if label == headline else ''}] {c['preset']}/{c['cache']}: "
+                     f"stream T={c['t_hi']}/T={c['t_lo']} = {c['stream_ratio']:.2f} "
+                     f"(target <= {c['stream_target']:.2f}: {'met' if c['stream_met'] else 'MISSED'})")
+            if "recompute_ratio" in c:
+                text += (f"; recompute/stream at T={c['t_hi']} = {c['recompute_ratio']:.2f} "
+                         f"(target >= {c['recompute_target']:.1f}: {'met' if c['recompute_met'] else 'MISSED'})")
     payload = {
         "presets": args.presets, "frames": args.frames, "caches": args.caches, "modes": args.modes,
         "trials": args.trials, "warmup": args.warmup, "threads": torch.get_num_threads(), "device": str(device),
         "dtype": args.dtype, "loadavg_start": load_start, "loadavg_end": loadavg(),
         "wall_s": time.monotonic() - t_start, "paper_ms": {str(k): v for k, v in PAPER_MS.items()},
-        "results": results, "targets": checks, "profiles": profiles,
+        "results": results, "targets": checks, "targets_metric": headline, "targets_by_metric": by_metric,
+        "profiles": profiles,
     }
     name = args.name or "latency_" + "-".join(args.presets)
     report.write(name, payload, text, "streampi bench latency " + " ".join(argv), out_dir=args.out)

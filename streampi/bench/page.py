@@ -118,7 +118,8 @@ def e2e_notes(doc: dict) -> list[str]:
             for r in doc.get("runs", []):
                 out.append(f"- δ={r['delta']}: {r['capture_to_step_start_ms']['median']:.1f} + {r['step_ms']['median']:.1f} + "
                            f"{r['publish_to_first_command_ms']['median']:.1f} ms; sim real-time factor "
-                           f"{r.get('sim_real_time_factor')}")
+                           f"{r.get('sim_real_time_factor')}; CPU % of one core per node {r.get('node_cpu_percent', {})}")
+            out += ["", "The policy step is the largest part; its operator profile is in the latency section above."]
     return out
 
 
