@@ -76,6 +76,11 @@ def latency_notes(doc: dict) -> list[str]:
            f"{doc.get('trials')} trials per configuration (round-robin); load average at start/end "
            f"{doc.get('loadavg_start')} / {doc.get('loadavg_end')} (the machine was shared with other jobs); "
            f"run took {doc.get('wall_s', 0):.0f} s.", ""]
+    metric = doc.get("targets_metric", "step_ms mean")
+    out += [f"Target ratios below use **{metric}**" + (
+        " — the step's own CPU time (thread_time, 1 torch thread), which a loaded machine does not inflate the way "
+        "it inflates wall time (the process waits for a core); the table gives wall mean ± std and median too, and "
+        "the JSON has the ratios for every metric (`targets_by_metric`)." if "cpu" in metric else "."), ""]
     missed = False
     for t in doc.get("targets", []):
         head = f"- **{t['preset']} / {t['cache']}**: stream T={t['t_hi']} / T={t['t_lo']} = {t['stream_ratio']:.2f} "
@@ -90,12 +95,14 @@ def latency_notes(doc: dict) -> list[str]:
         missed |= not t["stream_met"] or not t.get("recompute_met", True)
         out.append(head)
     if missed:
-        out += ["", "Where the time goes (mean ms of the full-window step: preprocess / encode / denoise):", ""]
+        out += ["", "Where the time goes (wall mean ms of the full-window step: preprocess / encode / denoise; "
+                "and the step's CPU median):", ""]
         for r in doc.get("results", []):
             if r["frames"] in (min(doc["frames"]), max(doc["frames"])):
                 out.append(f"- {r['preset']} {r['cache']} {r['mode']} T={r['frames']}: "
                            f"{r['preprocess_ms']['mean']:.1f} / {r['encode_ms']['mean']:.1f} / {r['denoise_ms']['mean']:.1f}"
-                           f" (denoise = {r['denoise_ms']['mean'] / max(r['step_ms']['mean'], 1e-9) * 100:.0f} % of the step)")
+                           f" (denoise = {r['denoise_ms']['mean'] / max(r['step_ms']['mean'], 1e-9) * 100:.0f} % of the step);"
+                           f" CPU {r.get('step_cpu_ms', {}).get('median', float('nan')):.1f} ms")
     for name, text in doc.get("profiles", {}).items():
         out += ["", f"<details><summary>torch.profiler, {name} (operators by self time)</summary>", "", "```",
                 text.rstrip(), "```", "</details>"]
@@ -104,7 +111,8 @@ def latency_notes(doc: dict) -> list[str]:
 
 def e2e_notes(doc: dict) -> list[str]:
     t = doc.get("target", {})
-    out = [f"Policy: {doc.get('checkpoint')} {doc.get('preset_overrides') or ''}, T={doc.get('frames')} "
+    ov = doc.get("preset_overrides")
+    out = [f"Policy: {doc.get('checkpoint')}{f' {ov}' if ov else ''}, T={doc.get('frames')} "
            f"{doc.get('cache')}/{doc.get('mode')}, {doc.get('policy_threads')} torch thread(s); sim {doc.get('task')} "
            f"at {doc.get('image_size')} px, {doc.get('fps')} FPS; executor {doc.get('executor_hz')} Hz; "
            f"{doc.get('duration_s')} s measured per δ; load average {doc.get('loadavg_start')} / {doc.get('loadavg_end')}.", ""]
