@@ -17,6 +17,7 @@ import collections
 import logging
 import math
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -159,6 +160,7 @@ class ChunkExecutor:
             if np.any(q < self.lower - self.range_tol) or np.any(q > self.upper + self.range_tol):
                 raise ChunkRejected("range", f"IK solution for pose {i} outside the joint limits")
             out[i] = seed = np.clip(q, self.lower, self.upper)
+            _yield_gil()
         return out
 
     def _check_collisions(self, actions: np.ndarray) -> None:
@@ -170,6 +172,7 @@ class ChunkExecutor:
         for i in idx:
             if self._kin.collides(actions[i]):
                 raise ChunkRejected("collision", f"action {i} puts the arms in collision (arm-arm or arm-table)")
+            _yield_gil()
 
     # ------------------------------------------------------------------ commands out
     def tick(self, now: float, measured_state: Any) -> np.ndarray:
@@ -330,6 +333,14 @@ class ChunkExecutor:
                 "last_reject": self._last_reject,
                 "collision_check": "off" if not self.cfg.check_collisions else (self._kin_error or "on"),
             }
+
+
+def _yield_gil() -> None:
+    """Let a waiting control-loop thread run. Checks in a submit() thread otherwise keep the GIL
+    for up to the interpreter's switch interval (5 ms): in one measurement that was 3.8 ms p99
+    jitter of a 200 Hz tick() loop (0.6 ms with a 0.5 ms switch interval). Releasing it after
+    every knot bounds the wait to about one check (~0.3 ms)."""
+    time.sleep(0)
 
 
 def _as_state(x: Any) -> np.ndarray | None:

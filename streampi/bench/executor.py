@@ -35,8 +35,9 @@ def _wave(t: float) -> np.ndarray:
     return q
 
 
-def _chunk(t_obs: float, horizon: int = 50, dt: float = 1 / 30) -> ActionChunk:
-    acts = np.stack([_wave(t_obs + i * dt) for i in range(horizon)]).astype(np.float32)
+def _chunk(t_obs: float, horizon: int = 50, dt: float = 1 / 30, t0: float = 0.0) -> ActionChunk:
+    """A chunk of the reference from observation time ``t_obs`` (the reference starts at ``t0``)."""
+    acts = np.stack([_wave(t_obs - t0 + i * dt) for i in range(horizon)]).astype(np.float32)
     return ActionChunk(acts, t_obs, dt, source="bench")
 
 
@@ -70,6 +71,7 @@ def compute_time(ticks: int, hz: float) -> dict:
         t0 = time.perf_counter()
         ex_c.submit(c, now=0.0)
         coll_s.append(time.perf_counter() - t0)
+    assert ex.counters["accepted"] == len(submit_s) and ex_c.counters["accepted"] == len(coll_s), (ex.counters, ex_c.counters)
     return {"tick": _pct(tick_s), "tick_cpu": _pct(tick_cpu), "submit": _pct(submit_s), "submit_with_collision_check": _pct(coll_s),
             "collision_check": ex_c.status()["collision_check"]}
 
@@ -89,7 +91,7 @@ def realtime_loop(seconds: float, hz: float, strategy: str, spin: float) -> dict
         starts.append(now)
         late.append(now - deadline)
         if now >= next_chunk:  # a 10 Hz policy, 50 ms latency
-            ex.submit(_chunk(now - 0.05 - t_start), now=now)
+            ex.submit(_chunk(now - 0.05, t0=t_start), now=now)
             next_chunk += 0.1
         t0 = time.perf_counter()
         q = ex.tick(now, q)
@@ -101,7 +103,10 @@ def realtime_loop(seconds: float, hz: float, strategy: str, spin: float) -> dict
     periods = np.diff(starts)
     err = np.abs(periods - period)
     out = {"strategy": strategy, "ticks": n, "period_error": _pct(err), "lateness": _pct(np.maximum(late, 0.0)),
-           "tick_work": _pct(work), "overruns": overruns, "mean_period_ms": float(periods.mean() * 1e3)}
+           "tick_work": _pct(work), "overruns": overruns, "mean_period_ms": float(periods.mean() * 1e3),
+           "executor_counters": dict(ex.counters)}
+    # the loop must have been tracking real chunks, not holding
+    assert ex.counters["accepted"] >= int(seconds * 10) - 2, ex.counters
     if strategy != "sleep":
         out["spin_ms"] = spin * 1e3
     return out
