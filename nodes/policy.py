@@ -90,16 +90,23 @@ class Runner:
 
     def reset(self) -> None: ...
 
+    def set_instruction(self, operator: str) -> None:
+        """An operator instruction arrived ("" = cleared); runners that override obs.instruction use it."""
+
     def cache_status(self) -> dict:
         raise NotImplementedError
 
 
 class ModelRunner(Runner):
-    def __init__(self, path: Path, args: argparse.Namespace) -> None:
-        from streampi.policy import StreamPolicy
+    """A checkpoint configured as it was trained (``streampi.evaluate.load_policy``: its views and its
+    training instruction, which an operator instruction overrides until cleared)."""
 
-        self.policy = StreamPolicy.from_checkpoint(path, device=args.device, frames=args.frames, cache=args.cache,
-                                                   mode=args.mode, seed=args.seed)
+    def __init__(self, path: Path, args: argparse.Namespace) -> None:
+        from streampi.evaluate import load_policy, trained_instruction
+
+        self.trained = trained_instruction(str(path))
+        self.policy = load_policy(str(path), device=args.device, frames=args.frames, cache=args.cache,
+                                  mode=args.mode, seed=args.seed)
         self.label = f"policy:{path.name}"
         self.cameras = tuple(self.policy.cameras)
 
@@ -108,6 +115,9 @@ class ModelRunner(Runner):
 
     def reset(self):
         self.policy.reset()
+
+    def set_instruction(self, operator: str) -> None:
+        self.policy.set_instruction(operator or self.trained)
 
     def cache_status(self):
         return self.policy.cache_status()
@@ -157,6 +167,7 @@ class PolicyNode:
         self.world: tuple[M.WorldState, float] | None = None
         self.instruction = {"sim": "", "operator": ""}
         self.default_instruction = args.instruction
+        self._applied_operator = ""  # the operator instruction the runner was last told about
         self._reset = False
         self.frames_since = 0
         self.delta = self._draw_delta()
@@ -247,8 +258,16 @@ class PolicyNode:
         with self._lock:
             reset, self._reset = self._reset, False
             self.frames_since = 0
+            operator = self.instruction["operator"]
         if reset:
             self.runner.reset()
+        if operator != self._applied_operator:
+            self._applied_operator = operator
+            try:
+                self.runner.set_instruction(operator)
+            except ValueError as e:  # e.g. longer than the model's prompt: keep the previous one
+                self.node.count("instructions_refused")
+                self.node.log.warning("instruction refused: %s", e)
         obs, world, why = self._observation()
         if why:
             self.node.count("skipped_steps")

@@ -20,7 +20,7 @@ class Recorder(Runner):
     label = "recorder"
 
     def __init__(self):
-        self.observations, self.resets = [], 0
+        self.observations, self.resets, self.operator = [], 0, []
 
     def step(self, obs, world):
         self.observations.append(obs)
@@ -28,6 +28,9 @@ class Recorder(Runner):
 
     def reset(self):
         self.resets += 1
+
+    def set_instruction(self, operator):
+        self.operator.append(operator)
 
     def cache_status(self):
         return {"policy": self.label, "frames": 1, "capacity": 1, "entries": []}
@@ -127,6 +130,7 @@ def test_observation_uses_oldest_stamp_and_instruction_precedence(setup):
     pn.on_instruction(M.Instruction("", 0.0))
     pn.step_once()
     assert rec.observations[-1].instruction == "task text"
+    assert rec.operator == ["operator text", ""]  # the runner heard of each operator change once
 
 
 def test_cache_reset_reaches_the_runner_before_the_next_step(setup):
