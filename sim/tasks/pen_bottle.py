@@ -127,15 +127,20 @@ class PenBottleExpert(E.Expert):
         q0 = E.ready_q14()
         seed = q0[E.arm_slice(arm)][:6]
         g = top - [0, 0, self.GRASP_BELOW_TOP - PEN_RADIUS]  # (pen_top is the end of its axis)
-        grasp = E.across_grasp(arm, g, E.side_grasp_dir(arm, g), seed)
-        above = E.offset(arm, grasp, [0, 0, 0.04])
+        above = E.across_grasp(arm, g + [0, 0, 0.04], E.side_grasp_dir(arm, g), seed)
+        down = E.line(arm, above, [0, 0, -0.04], 3)  # straight down around the pen
+        grasp = down[-1]
         self.hang = g[2] - bottom[2]  # grasp point above the pen's lower end
         lift_dz = BOTTLE_HEIGHT + self.CLEARANCE - bottom[2]
         lifted = E.line(self.arm, grasp, [0, 0, lift_dz], 4)
         carry_z = g[2] + lift_dz
         self.over = E.across_grasp(arm, [dst[0], dst[1], carry_z], E.side_grasp_dir(arm, dst), lifted[-1])
         plan = E.Keyframes().add(priv["time"], q0)
-        plan.then(0.8, self._q(above, E.OPEN)).then(0.4, self._q(grasp, E.OPEN)).then(0.5, self._q(grasp, E.CLOSED))
+        # settle above the pen before going down: a lagging arm must not land a finger on its top
+        plan.then(0.8, self._q(above, E.OPEN)).then(0.3, self._q(above, E.OPEN))
+        for q in down:
+            plan.then(0.15, self._q(q, E.OPEN))
+        plan.then(0.5, self._q(grasp, E.CLOSED))
         for q in lifted:
             plan.then(0.25, self._q(q, E.CLOSED))
         plan.then(1.0, self._q(self.over, E.CLOSED)).then(0.4, self._q(self.over, E.CLOSED))

@@ -204,16 +204,20 @@ class ShellGameExpert(E.Expert):
         q0 = E.ready_q14()
         seed = q0[E.arm_slice(arm)][:6]
         top = CUP_HEIGHT
-        plan = E.Keyframes().add(priv["time"], q0)
+        # pads vertical across the cup, orientation fixed from here on: straight-line moves only,
+        # so a lagging arm (e.g. behind the executor's smoothing) cannot swing into a cup
+        gripper = E.CLOSED if self.level == "touch" else E.OPEN
+        above = E.across_grasp(arm, [cx, cy, top + 0.06], E.side_grasp_dir(arm, [cx, cy]), seed)
+        plan = E.Keyframes().add(priv["time"], q0).then(0.8, E.with_arm(q0, arm, above, gripper))
         if self.level == "touch":
-            above = E.solve(arm, E.pose([cx, cy, top + 0.08]), seed)
             # fingertips (22 mm beyond the grasp point) press 5 mm into the top
-            touch = E.solve(arm, E.pose([cx, cy, top + 0.022 - 0.005]), above)
-            plan.then(0.7, E.with_arm(q0, arm, above, E.CLOSED)).then(0.5, E.with_arm(q0, arm, touch, E.CLOSED))
+            for q in E.line(arm, above, [0, 0, 0.022 - 0.005 - 0.06], 3):
+                plan.then(0.15, E.with_arm(q0, arm, q, E.CLOSED))
         else:
-            above = E.solve(arm, E.pose([cx, cy, top + 0.06]), seed)
-            grasp = E.solve(arm, E.pose([cx, cy, top - 0.03]), above)
-            lift = E.solve(arm, E.pose([cx, cy, top + 0.10]), grasp)
-            plan.then(0.7, E.with_arm(q0, arm, above, E.OPEN)).then(0.45, E.with_arm(q0, arm, grasp, E.OPEN))
-            plan.then(0.3, E.with_arm(q0, arm, grasp, E.CLOSED)).then(0.6, E.with_arm(q0, arm, lift, E.CLOSED))
+            down = E.line(arm, above, [0, 0, -0.09], 4)  # grasp point 3 cm below the top
+            for q in down:
+                plan.then(0.15, E.with_arm(q0, arm, q, E.OPEN))
+            plan.then(0.4, E.with_arm(q0, arm, down[-1], E.CLOSED))
+            for q in E.line(arm, down[-1], [0, 0, 0.10], 3):
+                plan.then(0.2, E.with_arm(q0, arm, q, E.CLOSED))
         self.plan = plan
