@@ -276,7 +276,15 @@ class PolicyNode:
             self.last_skip, self.node.state = why, f"waiting: {why}"
             return False
         t0 = now()
-        chunk = self.runner.step(obs, world)
+        try:
+            chunk = self.runner.step(obs, world)
+        except ValueError as e:  # an observation the model refuses (e.g. a prompt too long): skip, report
+            self.node.count("step_errors")
+            why = f"step refused: {e}"
+            if why != self.last_skip:
+                self.node.log.error("%s", why)
+            self.last_skip, self.node.state = why, f"error: {e}"[:200]
+            return False
         t = now()
         chunk.timings["node_step_s"] = t - t0
         chunk.timings["obs_age_s"] = t - chunk.timestamp  # capture -> chunk ready

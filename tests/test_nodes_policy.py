@@ -143,3 +143,17 @@ def test_cache_reset_reaches_the_runner_before_the_next_step(setup):
     assert rec.resets == 0
     pn.step_once()
     assert rec.resets == 1 and len(rec.observations) == 1
+
+
+class Refusing(Recorder):
+    def step(self, obs, world):
+        raise ValueError("prompt too long")
+
+
+def test_a_refused_observation_is_reported_not_fatal(setup):
+    node, _ = setup
+    pn = PolicyNode(node, Refusing(), _args("--delta", "1"))
+    _state(pn)
+    _frame(pn, 0)
+    assert not pn.step_once() and not pn.step_once()
+    assert node.counters()["step_errors"] == 2 and pn.node.state.startswith("error: prompt too long")
