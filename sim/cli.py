@@ -3,6 +3,7 @@
   streampi sim --list
   streampi sim --task shell_game --seed 3 --save episode.mp4 [--size 224] [--level touch]
   streampi sim --task shell_game --check 100     # expert, hold and zero-action policies, seeds 0..99
+  streampi sim --task shell_game --check 30 --executor   # the expert behind the ChunkExecutor
 """
 from __future__ import annotations
 
@@ -48,33 +49,44 @@ def save_video(path: str, frames: list[np.ndarray], fps: int = 30) -> None:
         out.mux(stream.encode(None))
 
 
-def check(task: str, n: int, options: dict, write: bool) -> int:
+def run_via_executor(env) -> bool:
+    """The expert the way ``streampi record`` runs it: a 30-step chunk every 5 frames through the
+    ``ChunkExecutor`` at 200 Hz (``streampi.data.rollout``)."""
+    from streampi.data.record import expert_source
+    from streampi.data.rollout import RolloutConfig
+    from streampi.data.rollout import run_episode as rollout
+
+    return rollout(env, expert_source(env, 30), RolloutConfig(max_frames=env.max_steps)).success
+
+
+def check(task: str, n: int, options: dict, write: bool, executor: bool = False) -> int:
     env = sim.make(task, seed=0, image_size=32, **options)
     results = {}
     t0 = time.perf_counter()
-    for policy in ("expert", "hold", "zero"):
+    for policy in ("expert",) if executor else ("expert", "hold", "zero"):
         wins = []
         for seed in range(n):
             env.seed = seed
             try:
-                wins.append(run_episode(env, policy))
+                wins.append(run_via_executor(env) if executor else run_episode(env, policy))
             except RuntimeError as e:  # an expert that cannot plan counts as a failure, loudly
                 print(f"seed {seed}: {policy} raised {e}", file=sys.stderr)
                 wins.append(False)
         results[policy] = wins
     env.close()
-    rows = [[task, env.level, p, f"{sum(w)}/{n}", [i for i, ok in enumerate(w) if ok != (p == 'expert')][:20]]
+    rows = [[task, env.level, p + (" via executor" if executor else ""), f"{sum(w)}/{n}", [i for i, ok in enumerate(w) if ok != (p == 'expert')][:20]]
             for p, w in results.items()]
     from streampi.bench import report
 
     table = report.format_table(["task", "level", "policy", "successes", "unexpected outcomes (first 20 seeds)"], rows)
-    payload = {"task": task, "level": env.level, "options": options, "seeds": n,
-               "expert_successes": int(sum(results["expert"])), "hold_successes": int(sum(results["hold"])),
-               "zero_successes": int(sum(results["zero"])),
+    payload = {"task": task, "level": env.level, "options": options, "seeds": n, "via_executor": executor,
+               "expert_successes": int(sum(results["expert"])),
+               **{f"{p}_successes": int(sum(results[p])) for p in ("hold", "zero") if p in results},
                "expert_failed_seeds": [i for i, ok in enumerate(results["expert"]) if not ok],
                "seconds": round(time.perf_counter() - t0, 1)}
-    suffix = "" if not options else "_" + "_".join(f"{v}" for v in options.values())
-    cmd = f"streampi sim --task {task} --check {n}" + "".join(f" --{k} {v}" for k, v in options.items())
+    suffix = ("" if not options else "_" + "_".join(f"{v}" for v in options.values())) + ("_executor" if executor else "")
+    cmd = (f"streampi sim --task {task} --check {n}" + "".join(f" --{k} {v}" for k, v in options.items())
+           + (" --executor" if executor else ""))
     if write:
         report.write(f"sim_check_{task}{suffix}", payload, table, cmd)
     else:
@@ -92,6 +104,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--save", metavar="MP4", help="write the episode's three camera views as a video")
     ap.add_argument("--size", type=int, default=224, help="image size for --save")
     ap.add_argument("--check", type=int, metavar="N", help="success of the expert, a hold and a zero-action policy on seeds 0..N-1")
+    ap.add_argument("--executor", action="store_true", help="with --check: run the expert through the ChunkExecutor as streampi record does")
     ap.add_argument("--no-write", action="store_true", help="with --check: do not write docs/results")
     args = ap.parse_args(argv)
     if args.list:
@@ -107,7 +120,7 @@ def main(argv: list[str]) -> int:
         ap.error("--task is required (or --list)")
     options = {k: v for k, v in (("level", args.level), ("swaps", args.swaps)) if v is not None}
     if args.check:
-        return check(args.task, args.check, options, not args.no_write)
+        return check(args.task, args.check, options, not args.no_write, args.executor)
     env = sim.make(args.task, seed=args.seed, image_size=args.size, **options)
     frames: list[np.ndarray] | None = [] if args.save else None
     ok = run_episode(env, "expert", frames, args.size)
