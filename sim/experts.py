@@ -21,11 +21,9 @@ from streampi.types import ARMS, CONTROL_HZ, STATE_DIM, arm_slice
 DT = 1.0 / CONTROL_HZ
 OPEN = params.GRIPPER_RANGE[1]
 CLOSED = params.GRIPPER_RANGE[0]
-DOWN = np.array([0.0, 0.0, -1.0])
-# Top grasps lean 20 degrees forward: the PiPER wrist (j5 within +-1.22 rad) cannot point straight
-# down above ~8 cm at 30 cm reach, but can at this tilt up to ~18 cm.
+# Top grasps lean 20 degrees (more if needed) about the fingers' closing axis: the PiPER wrist
+# (j5 within +-1.22 rad) cannot point straight down above ~8 cm at 30 cm reach.
 GRASP_TILT = math.radians(20)
-GRASP_AXIS = np.array([math.sin(GRASP_TILT), 0.0, -math.cos(GRASP_TILT)])
 READY_TILT = math.radians(50)  # ready pose: gripper pitched 50 degrees below horizontal
 READY_GRASP_POINT = (0.13, 0.17)  # (x forward of the base, z) of the grasp point at the ready pose [m]
 _IK_SEED = np.array([0.0, 1.2, -1.0, 0.0, 1.0, 0.0])
@@ -36,7 +34,7 @@ def kinematics() -> TwoArmKinematics:
     return TwoArmKinematics()
 
 
-def pose(pos, z_axis=GRASP_AXIS, yaw: float | None = None) -> np.ndarray:
+def pose(pos, z_axis, yaw: float | None = None) -> np.ndarray:
     """(4, 4) target for the grasp frame at ``pos``; with ``yaw`` the fingers' closing axis (y) is
     horizontal at angle ``yaw``; without it only the z axis is prescribed."""
     t = np.eye(4)
@@ -60,6 +58,79 @@ def solve(arm: str, target: np.ndarray, seed: np.ndarray, free_yaw: bool = True)
         raise RuntimeError(f"IK failed for {arm} at {np.round(target[:3, 3], 3)}: "
                            f"{res.pos_error * 1000:.1f} mm, {math.degrees(res.rot_error):.1f} deg")
     return res.q
+
+
+def across_grasp(arm: str, pos, closing_dir, seed: np.ndarray, tilt: float = GRASP_TILT) -> np.ndarray:
+    """(6,) joints for a top grasp at ``pos`` whose fingers close along the horizontal
+    ``closing_dir`` (e.g. across a lying bottle). The approach axis leans ``tilt`` about the
+    closing axis, so both pads stay vertical to the object; of the equivalent candidates (lean
+    either way, fingers flipped) the reachable one closest to ``seed`` wins."""
+    c = np.array([closing_dir[0], closing_dir[1], 0.0])
+    c /= np.linalg.norm(c)
+    along = np.cross([0.0, 0.0, 1.0], c)  # horizontal, perpendicular to the closing axis
+    kin = kinematics()
+    for lean_angle in (tilt, tilt + math.radians(12), tilt + math.radians(24)):  # lean more if out of reach
+        q = _across_candidates(kin, arm, pos, c, along, seed, lean_angle)
+        if q is not None:
+            return q
+    # last resort: any lean, fingers still closing along c (rotation about the closing axis free)
+    for flip in (1.0, -1.0):
+        t = np.eye(4)
+        t[:3, 3] = pos
+        res = kin.ik(arm, t, seed, axis=flip * c, axis_of="y")
+        if res.success and kinematics().fk(arm, res.q, "grasp")[2, 2] < -0.3:  # still pointing down-ish
+            return res.q
+    raise RuntimeError(f"no reachable across-grasp for {arm} at {np.round(pos, 3)}")
+
+
+def _across_candidates(kin, arm, pos, c, along, seed, tilt):
+    best, best_cost = None, math.inf
+    for lean in (1.0, -1.0):
+        z = -math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + lean * math.sin(tilt) * along
+        for flip in (1.0, -1.0):
+            y = flip * c
+            t = np.eye(4)
+            t[:3, :3] = np.column_stack([np.cross(y, z), y, z])
+            t[:3, 3] = pos
+            res = kin.ik(arm, t, seed)
+            if res.success:
+                cost = float(np.abs(res.q - seed).sum())
+                if cost < best_cost:
+                    best, best_cost = res.q, cost
+    return best
+
+
+def offset(arm: str, q6: np.ndarray, dpos, frame: str = "grasp") -> np.ndarray:
+    """(6,) joints moving ``frame`` by ``dpos`` (world) from ``q6``, keeping the orientation when
+    reachable and otherwise changing it as little as damped least squares does (position only)."""
+    kin = kinematics()
+    t = kin.fk(arm, q6, frame)
+    t[:3, 3] += dpos
+    res = kin.ik(arm, t, q6, frame)
+    if not res.success:
+        res = kin.ik(arm, t, q6, frame, position_only=True)
+    if not res.success:
+        raise RuntimeError(f"cannot move {arm} by {np.round(dpos, 3)} from {np.round(t[:3, 3], 3)}")
+    return res.q
+
+
+def side_grasp_dir(arm: str, pos) -> np.ndarray:
+    """(2,) closing direction for an upright object at ``pos``: across the line from ``arm``'s
+    base, so the gripper leans away from the robot and both pads stay vertical."""
+    base = kinematics().mounts[arm][:3, 3]
+    d = np.asarray(pos[:2], float) - base[:2]
+    d /= np.linalg.norm(d)
+    return np.array([-d[1], d[0]])
+
+
+def line(arm: str, q6: np.ndarray, dpos, n: int, frame: str = "grasp") -> list[np.ndarray]:
+    """``n`` joint vectors along the straight line from ``q6``'s ``frame`` by ``dpos`` (the last
+    one at the end); joint-space interpolation between far-apart IK solutions would bow."""
+    out, q = [], np.asarray(q6, float)
+    for k in range(1, n + 1):
+        q = offset(arm, q, np.asarray(dpos, float) / n, frame)
+        out.append(q)
+    return out
 
 
 @functools.lru_cache(maxsize=1)
@@ -168,75 +239,3 @@ class Expert:
             return np.tile(ready_q14().astype(np.float32), (horizon, 1))
         return self.plan.sample(times).astype(np.float32)
 
-
-def across_grasp(arm: str, pos, closing_dir, seed: np.ndarray, tilt: float = GRASP_TILT) -> np.ndarray:
-    """(6,) joints for a top grasp at ``pos`` whose fingers close along the horizontal
-    ``closing_dir`` (e.g. across a lying bottle). The approach axis leans ``tilt`` about the
-    closing axis, so both pads stay vertical to the object; of the equivalent candidates (lean
-    either way, fingers flipped) the reachable one closest to ``seed`` wins."""
-    c = np.array([closing_dir[0], closing_dir[1], 0.0])
-    c /= np.linalg.norm(c)
-    along = np.cross([0.0, 0.0, 1.0], c)  # horizontal, perpendicular to the closing axis
-    kin = kinematics()
-    for lean_angle in (tilt, tilt + math.radians(12), tilt + math.radians(24)):  # lean more if out of reach
-        q = _across_candidates(kin, arm, pos, c, along, seed, lean_angle)
-        if q is not None:
-            return q
-    # last resort: any lean, fingers still closing along c (rotation about the closing axis free)
-    for flip in (1.0, -1.0):
-        t = np.eye(4)
-        t[:3, 3] = pos
-        res = kin.ik(arm, t, seed, axis=flip * c, axis_of="y")
-        if res.success and kinematics().fk(arm, res.q, "grasp")[2, 2] < -0.3:  # still pointing down-ish
-            return res.q
-    raise RuntimeError(f"no reachable across-grasp for {arm} at {np.round(pos, 3)}")
-
-
-def _across_candidates(kin, arm, pos, c, along, seed, tilt):
-    best, best_cost = None, math.inf
-    for lean in (1.0, -1.0):
-        z = -math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + lean * math.sin(tilt) * along
-        for flip in (1.0, -1.0):
-            y = flip * c
-            t = np.eye(4)
-            t[:3, :3] = np.column_stack([np.cross(y, z), y, z])
-            t[:3, 3] = pos
-            res = kin.ik(arm, t, seed)
-            if res.success:
-                cost = float(np.abs(res.q - seed).sum())
-                if cost < best_cost:
-                    best, best_cost = res.q, cost
-    return best
-
-
-def offset(arm: str, q6: np.ndarray, dpos, frame: str = "grasp") -> np.ndarray:
-    """(6,) joints moving ``frame`` by ``dpos`` (world) from ``q6``, keeping the orientation when
-    reachable and otherwise changing it as little as damped least squares does (position only)."""
-    kin = kinematics()
-    t = kin.fk(arm, q6, frame)
-    t[:3, 3] += dpos
-    res = kin.ik(arm, t, q6, frame)
-    if not res.success:
-        res = kin.ik(arm, t, q6, frame, position_only=True)
-    if not res.success:
-        raise RuntimeError(f"cannot move {arm} by {np.round(dpos, 3)} from {np.round(t[:3, 3], 3)}")
-    return res.q
-
-
-def side_grasp_dir(arm: str, pos) -> np.ndarray:
-    """(2,) closing direction for an upright object at ``pos``: across the line from ``arm``'s
-    base, so the gripper leans away from the robot and both pads stay vertical."""
-    base = kinematics().mounts[arm][:3, 3]
-    d = np.asarray(pos[:2], float) - base[:2]
-    d /= np.linalg.norm(d)
-    return np.array([-d[1], d[0]])
-
-
-def line(arm: str, q6: np.ndarray, dpos, n: int, frame: str = "grasp") -> list[np.ndarray]:
-    """``n`` joint vectors along the straight line from ``q6``'s ``frame`` by ``dpos`` (the last
-    one at the end); joint-space interpolation between far-apart IK solutions would bow."""
-    out, q = [], np.asarray(q6, float)
-    for k in range(1, n + 1):
-        q = offset(arm, q, np.asarray(dpos, float) / n, frame)
-        out.append(q)
-    return out
