@@ -257,6 +257,8 @@ class DashboardModel:
         )
         with self._lock:
             event = cache_event(self._cache.entries, entries)
+            if event == "same":  # a periodic re-send: keep showing what the last change was
+                event = self._cache.event
             known = {"policy", "frames", "capacity", "entries"}
             self._cache = CacheView(
                 policy=str(status.get("policy", status.get("cache", "?"))),

@@ -6,7 +6,8 @@ states, chunks + cache status
 every 5 frames, executor status), with a headless Chromium page connected the whole time (the page
 is what makes viser send every frame). Every ``--every`` seconds it samples the dashboard's RSS and
 CPU, the frames it received and drew (from its heartbeat) and the frames the page displayed.
-Writes ``docs/results/dashboard_soak.json`` (+ ``.png``: RSS and rates over time).
+Writes ``docs/results/dashboard_soak.json`` (+ ``.png``: RSS and rates over time;
+``dashboard_soak_nobrowser.*`` with ``--no-browser``).
 """
 from __future__ import annotations
 
@@ -83,10 +84,13 @@ def _plot(samples: list[dict], path: Path, title: str) -> None:
 
     t = np.array([s["t"] for s in samples]) / 60.0
     fig, (a, b) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    a.plot(t, [s["rss_mb"] for s in samples], "-o", ms=2)
+    rss = np.array([s["rss_mb"] for s in samples])
+    a.plot(t, rss, "-o", ms=2)
+    a.set_ylim(rss.min() - 25, rss.max() + 25)  # a +-25 MB window: flat means flat, not zoomed noise
     a.set_ylabel("dashboard RSS [MB]")
+    a.set_title(f"{rss[0]:.1f} MB -> {rss[-1]:.1f} MB", fontsize=9)
     a.grid(alpha=0.3)
-    for key, label in (("recv_hz", "received / camera"), ("drawn_hz", "sent to page / camera"),
+    for key, label in (("sent_hz", "published / camera"), ("recv_hz", "received / camera"), ("drawn_hz", "sent to page / camera"),
                        ("page_hz", "shown by page / camera")):
         b.plot(t, [s[key] for s in samples], label=label)
     b.set_ylabel("frames per second")
@@ -210,7 +214,8 @@ def run(minutes: float, every: float, browser: bool, out_dir: Path | None, hz: f
     )
     cmd = f"python -m dashboards.soak --minutes {minutes:g} --encoding {encoding}"
     cmd += "" if browser else " --no-browser"
-    path = report.write("dashboard_soak", {"summary": summary, "samples": samples}, table, cmd, out_dir)
+    name = "dashboard_soak" if browser else "dashboard_soak_nobrowser"
+    path = report.write(name, {"summary": summary, "samples": samples}, table, cmd, out_dir)
     _plot(samples, path.with_suffix(".png"), f"dashboard soak: 3 cameras x 224 px {encoding} at {hz:g} Hz"
           + (", headless Chromium page connected" if browser else ""))
     return summary

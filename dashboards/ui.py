@@ -356,7 +356,7 @@ class DashboardUI:
                     label = f"{cam} (no new frame)" if self.model.camera_stale(cam, now) else cam
                     if handle.label != label:
                         handle.label = label
-            if self._changed("instruction", v) and not self._instruction.value:
+            if self._changed("instruction", v):  # what the policy was last told, by anyone
                 self._instruction.value = self.model.instruction()
 
     def _set_line(self, key: tuple[str, str], points: np.ndarray, colors: np.ndarray | None) -> None:
