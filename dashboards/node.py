@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     p = add_args(argparse.ArgumentParser(prog="streampi node dashboard", description=__doc__.splitlines()[0]))
     p.add_argument("--host", default="127.0.0.1", help="address to serve the page on (default: loopback only)")
     p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--hz", type=float, default=30.0, help="page refresh rate")
+    p.add_argument("--hz", type=float, default=30.0, help="least page refresh rate (it also wakes on every frame)")
     p.add_argument("--sim-controls", action=argparse.BooleanOptionalAction, default=None,
                    help="show the simulator task/seed reset (default: when --robot starts with 'sim')")
     p.add_argument("--no-kinematics", action="store_true", help="no 3D arms / trajectories (no Pinocchio)")

@@ -147,6 +147,7 @@ class DashboardUI:
         self._thumb_b64: dict[tuple[int, float], str] = {}
         self._estop_state = ""
         self._cache_unmatched = False
+        self._episode_md = None  # set with the simulator controls
         self.drawn = {cam: 0 for cam in CAMERAS}  # frames pushed to the page, per camera
         self._lock = threading.Lock()  # refresh() vs button callbacks touching the same handles
 
@@ -177,6 +178,7 @@ class DashboardUI:
                 gui.add_button("Reset sim").on_click(
                     lambda _: self._run(lambda: controls.sim_reset(str(self._task.value), int(self._seed.value)))
                 )
+                self._episode_md = gui.add_markdown("No episode result yet.")
         self._message = gui.add_markdown(f"Robot namespace `{robot}`.")
 
         # --- left panel: cameras and the cache
@@ -356,6 +358,12 @@ class DashboardUI:
                     label = f"{cam} (no new frame)" if self.model.camera_stale(cam, now) else cam
                     if handle.label != label:
                         handle.label = label
+            if self._episode_md is not None and self._changed("episode", v):
+                e = self.model.episode()
+                self._episode_md.content = (
+                    f"Last episode: `{e.get('task')}` seed {e.get('seed')}: "
+                    f"**{'success' if e.get('success') else 'failure'}** ({e.get('reason')}, {e.get('steps')} steps)"
+                )
             if self._changed("instruction", v):  # what the policy was last told, by anyone
                 self._instruction.value = self.model.instruction()
 

@@ -98,6 +98,13 @@ def test_nodes_table_and_chunk_lines(ui):
     assert u._lines["previous", "left"].visible and np.all(u._lines["previous", "left"].points == 0)
 
 
+def test_episode_result_shown(ui):
+    u, m, _, _ = ui
+    m.on_episode({"task": "shell_game", "seed": 4, "success": True, "steps": 300, "reason": "success"})
+    u.refresh()
+    assert "seed 4" in u._episode_md.content and "**success**" in u._episode_md.content
+
+
 def test_a_failing_control_is_reported_not_raised(ui):
     u, _, _, calls = ui
     u._run(lambda: u.controls.sim_reset("shell_game", 1))
