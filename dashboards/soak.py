@@ -90,8 +90,8 @@ def _plot(samples: list[dict], path: Path, title: str) -> None:
     a.set_ylabel("dashboard RSS [MB]")
     a.set_title(f"{rss[0]:.1f} MB -> {rss[-1]:.1f} MB", fontsize=9)
     a.grid(alpha=0.3)
-    for key, label in (("sent_hz", "published / camera"), ("recv_hz", "received / camera"), ("drawn_hz", "sent to page / camera"),
-                       ("page_hz", "shown by page / camera")):
+    for key, label in (("sent_hz", "published / camera"), ("recv_hz", "received / camera"),
+                       ("drawn_hz", "sent to page / camera"), ("page_hz", "shown by page / camera")):
         b.plot(t, [s[key] for s in samples], label=label)
     b.set_ylabel("frames per second")
     b.set_xlabel("minutes")
