@@ -335,7 +335,8 @@ class Node:
             info = {}
         info.setdefault("pid", os.getpid())
         info.setdefault("subscribed", sorted(self.subscribed))
-        self._status_pub.put(M.encode(M.Status(self.name, now(), self.state, self.counters(), info)))
+        state = str(self.state)[:64]  # the schema's limit; the full text belongs in the log
+        self._status_pub.put(M.encode(M.Status(self.name, now(), state, self.counters(), info)))
 
     def _heartbeat_loop(self) -> None:
         while not self.stop_event.wait(HEARTBEAT_PERIOD):
