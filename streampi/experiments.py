@@ -87,6 +87,48 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     return out_dir / f"{name}.md"
 
 
+def decision_loss(checkpoint: str, dataset: str, frames: int, episodes: list[int], offsets: range = range(0, 12),
+                  delta: int = 5, reps: int = 4, seed: int = 0) -> dict:
+    """Shell game: flow-matching loss on the frames right after the game master lets go (the only
+    frames whose action chunk depends on the hidden answer), history at a fixed interval ``delta``,
+    all units visible, fixed noise. A model that uses its memory has a lower loss there."""
+    import numpy as np
+    import torch
+
+    from sim.tasks.shell_game import FPS, release_time
+    from streampi import checkpoint as ckpt
+    from streampi.data.batches import BatchBuilder
+    from streampi.data.framecache import FrameCache
+    from streampi.data.lerobot import LeRobotDataset
+    from streampi.data.sampler import SampleIndices, action_indices, history_indices
+    from streampi.types import CAMERAS
+
+    model, stats = ckpt.load(checkpoint)
+    model.eval()
+    ds = LeRobotDataset(dataset)
+    cache = FrameCache.build(ds, cameras=CAMERAS[: model.config.num_views])
+    builder = BatchBuilder(ds, cache, model.config, stats)
+    targets, starts, ends = [], [], []
+    for e in episodes:
+        a, b = ds.bounds[e]
+        f_release = int(round(release_time(ds.episodes[e]["extra/swaps"]) * FPS))
+        for o in offsets:
+            targets.append(a + f_release + o)
+            starts.append(a)
+            ends.append(b)
+    t, st, en = (np.asarray(x, np.int64) for x in (targets, starts, ends))
+    idx_frames = history_indices(t, st, np.full((len(t), frames - 1), delta, np.int64))
+    acts, valid = action_indices(t, en, model.config.action_horizon)
+    idx = SampleIndices(idx_frames, np.ones((len(t), frames), bool), acts, valid, np.zeros(len(t), np.int64))
+    losses = []
+    with torch.no_grad():
+        for r in range(reps):
+            batch = builder.build(idx, np.random.default_rng([seed, r]))
+            losses.append(float(model.loss(batch)))
+    return {"checkpoint": checkpoint, "frames": frames, "delta": delta, "samples": len(t), "reps": reps,
+            "loss": float(np.mean(losses)), "loss_per_rep": losses}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -97,7 +139,18 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--notes", default="")
     r.add_argument("--notes-file", type=Path, default=None)
     r.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    p = sub.add_parser("decision-loss", help="shell game: loss right after the release, on held-out episodes")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--frames", type=int, required=True)
+    p.add_argument("--last-episodes", type=int, default=10, help="the held-out episodes (train.py --val-episodes)")
     args = ap.parse_args(argv)
+    if args.cmd == "decision-loss":
+        from streampi.data.lerobot import LeRobotDataset
+
+        n = LeRobotDataset(args.dataset).num_episodes
+        print(json.dumps(decision_loss(args.checkpoint, args.dataset, args.frames, list(range(n - args.last_episodes, n)))))
+        return 0
     notes = args.notes_file.read_text() if args.notes_file else args.notes
     print(report(args.name, args.eval, args.train_log, notes, args.out_dir))
     return 0
