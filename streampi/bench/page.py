@@ -132,12 +132,14 @@ def e2e_notes(doc: dict) -> list[str]:
 
 
 def plot(docs: list[dict], path: Path) -> bool:
-    """latency_vs_T.png: one panel per preset, step ms vs T for stream/recompute x cache."""
-    series: dict[str, dict[tuple[str, str], list[tuple[int, float, float]]]] = {}
+    """latency_vs_T.png: per preset, step ms vs T for stream/recompute x cache: wall mean ± std
+    (the paper's statistic) and, where measured, the step's CPU-time median (load-robust)."""
+    series: dict[str, dict[tuple[str, str], list[tuple[int, float, float, float]]]] = {}
     for doc in docs:
         for r in doc.get("results", []):
-            key = (r["mode"], r["cache"])
-            series.setdefault(r["preset"], {}).setdefault(key, []).append((r["frames"], r["step_ms"]["mean"], r["step_ms"]["std"]))
+            cpu = r.get("step_cpu_ms", {}).get("median", float("nan"))
+            series.setdefault(r["preset"], {}).setdefault((r["mode"], r["cache"]), []).append(
+                (r["frames"], r["step_ms"]["mean"], r["step_ms"]["std"], cpu))
     if not series:
         return False
     import matplotlib
@@ -145,18 +147,21 @@ def plot(docs: list[dict], path: Path) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(series), figsize=(5.2 * len(series), 4), squeeze=False)
-    for ax, (preset, lines) in zip(axes[0], sorted(series.items())):
+    fig, axes = plt.subplots(len(series), 2, figsize=(10.4, 4 * len(series)), squeeze=False)
+    for row, (preset, lines) in zip(axes, sorted(series.items())):
         for (mode, cache), pts in sorted(lines.items()):
             pts.sort()
-            ax.errorbar([p[0] for p in pts], [p[1] for p in pts], yerr=[p[2] for p in pts], capsize=3, marker="o",
-                        linestyle="-" if mode == "stream" else "--", label=f"{mode} ({cache})")
-        ax.set_title(f"{preset}: step latency vs frames")
-        ax.set_xlabel("frames T")
-        ax.set_ylabel("ms per step (mean ± std)")
-        ax.set_ylim(bottom=0)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+            style = {"marker": "o", "linestyle": "-" if mode == "stream" else "--", "label": f"{mode} ({cache})"}
+            T = [p[0] for p in pts]
+            row[0].errorbar(T, [p[1] for p in pts], yerr=[p[2] for p in pts], capsize=3, **style)
+            row[1].plot(T, [p[3] for p in pts], **style)
+        for ax, what in zip(row, ("wall time, mean ± std", "CPU time of the step, median")):
+            ax.set_title(f"{preset}: {what}")
+            ax.set_xlabel("frames T")
+            ax.set_ylabel("ms per step")
+            ax.set_ylim(bottom=0)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
