@@ -22,7 +22,7 @@ import numpy as np
 
 from nodes import messages as M
 from nodes.node import Manifest, Node, Port, add_args, now, setup_logging
-from streampi.types import ARMS, CAMERAS, CONTROL_HZ, STATE_DIM, ActionChunk, Observation, arm_slice
+from streampi.types import CAMERAS, CONTROL_HZ, STATE_DIM, ActionChunk, Observation, arm_slice
 
 MANIFEST = Manifest(
     node="policy",

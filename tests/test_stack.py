@@ -17,7 +17,6 @@ import pytest
 from nodes import messages as M
 from nodes.keys import SPECS
 from nodes.probe import LaunchedStack, Probe, pid_alive, wait_for
-from streampi.types import ARM_DIM
 
 pytestmark = pytest.mark.stack
 
