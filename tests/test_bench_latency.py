@@ -73,12 +73,14 @@ def test_page_gathers_results_and_plots(smoke, tmp_path):
     (tmp_path / "latency_tiny.json").write_text((out / "latency_tiny.json").read_text())
     report.write("transport", {"results": []}, "| a | b |\n|---|---|\n| 1 | 2 |", "streampi bench transport", tmp_path)
     report.write("sim_check_x", {}, "| c |\n|---|\n| 3 |", "streampi sim --check 1", tmp_path)
+    (tmp_path / "transport.notes.md").write_text("**Analysis** of the transport run.")
     (tmp_path / "broken.json").write_text("{not json")
     assert page.main(["--results", str(tmp_path)]) == 0
     md = (tmp_path / "benchmarks.md").read_text()
     assert md.index("## latency_tiny") < md.index("## transport") < md.index("# Other results") < md.index("## sim_check_x")
     assert "streampi bench latency --presets tiny" in md and "![step latency vs T](latency_vs_T.png)" in md
     assert "## Machines" in md and "torch.profiler" in md
+    assert md.index("## transport") < md.index("**Analysis** of the transport run.") < md.index("# Other results")
     png = tmp_path / "latency_vs_T.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

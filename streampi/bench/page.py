@@ -7,6 +7,7 @@ docs/results/latency_vs_T.png (step latency vs T, stream vs recompute) from the 
 
 Benchmarks come first in a fixed order (latency, e2e, transport, executor, sim); any other JSON
 written by ``streampi.bench.report.write`` (checks, experiments) follows under "Other results".
+A hand-written analysis in ``<name>.notes.md`` next to ``<name>.json`` is included in its section.
 """
 from __future__ import annotations
 
@@ -38,6 +39,8 @@ def load(results: Path) -> list[dict[str, Any]]:
             continue
         if isinstance(doc, dict) and "benchmark" in doc:
             doc["_file"] = path.name
+            notes = path.with_suffix(".notes.md")
+            doc["_notes"] = notes.read_text() if notes.is_file() else ""
             docs.append(doc)
     return docs
 
@@ -190,6 +193,9 @@ def render(docs: list[dict], plotted: bool) -> str:
                 lines += latency_notes(d) + [""]
             elif fam == "e2e":
                 lines += e2e_notes(d) + [""]
+            notes = d.get("_notes")
+            if notes:  # hand-written analysis kept next to the JSON (<name>.notes.md)
+                lines += [notes.rstrip(), ""]
         if fam == "latency" and plotted:
             lines += [f"![step latency vs T]({PLOT})", ""]
         if fam == "sim" and groups.get(None):
