@@ -240,5 +240,5 @@ def main(argv: list[str]) -> int:
         "loadavg_start": load_start, "loadavg_end": loadavg(), "wall_s": time.monotonic() - t_start,
         "runs": runs, "target": {"reaction_p50_ms": TARGET_P50_MS, "best_p50_ms": p50, "met": met},
     }
-    report.write("e2e", payload, text, "streampi bench e2e " + " ".join(argv), out_dir=args.out)
+    report.write("e2e", payload, text, " ".join(["streampi bench e2e", *argv]), out_dir=args.out)
     return 0

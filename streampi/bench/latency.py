@@ -282,5 +282,5 @@ def main(argv: list[str]) -> int:
         "profiles": profiles,
     }
     name = args.name or "latency_" + "-".join(args.presets)
-    report.write(name, payload, text, "streampi bench latency " + " ".join(argv), out_dir=args.out)
+    report.write(name, payload, text, " ".join(["streampi bench latency", *argv]), out_dir=args.out)
     return 0

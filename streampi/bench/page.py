@@ -186,8 +186,8 @@ def render(docs: list[dict], plotted: bool) -> str:
             title = TITLES.get(fam, "") if fam else ""
             m = d.get("machine", {})
             lines += [f"## {d['benchmark']}" + (f": {title}" if title else ""), "",
-                      f"Command: `{d.get('command', '?')}`  ", f"Date: {m.get('date', '?')}; machine: {machine_line(m)}, "
-                      f"torch threads {m.get('torch_threads', '?')}; file: [{d['_file']}]({d['_file']})", "",
+                      f"Command: `{str(d.get('command', '?')).strip()}`  ", f"Date: {m.get('date', '?')}; machine: {machine_line(m)}, "
+                      f"torch threads of the benchmark process {m.get('torch_threads', '?')}; file: [{d['_file']}]({d['_file']})", "",
                       as_markdown(d.get("table", "")), ""]
             if fam == "latency":
                 lines += latency_notes(d) + [""]
