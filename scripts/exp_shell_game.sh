@@ -32,3 +32,12 @@ FT="$BASE --init $RUNS/sg_t1$SFX/final --steps $FT_STEPS --batch-size 16 --lr 3e
 $PY -m streampi.cli train $FT --frames 5 --out "$RUNS/sg_${TAG}_t5$SFX" > "$RUNS/sg_${TAG}_t5$SFX.log" 2>&1 &
 $PY -m streampi.cli train $FT --frames 1 --out "$RUNS/sg_${TAG}_t1$SFX" > "$RUNS/sg_${TAG}_t1$SFX.log" 2>&1 &
 wait
+
+# 3) optional (FOCUS=1): continue both 600-step fine-tunes for 250 steps with the decision frames
+#    (frame 10..35: the game master lets go at frame 12 / 19) drawn 8x as often
+if [ "${FOCUS:-0}" = 1 ]; then
+  FC="$BASE --steps 250 --batch-size 16 --lr 2e-4 --warmup 10 --val-every 50 --save-every 100 --focus 10:36:8"
+  $PY -m streampi.cli train $FC --frames 5 --init "$RUNS/sg_ft600_t5$SFX/final" --out "$RUNS/sg_focus_t5$SFX" > "$RUNS/sg_focus_t5$SFX.log" 2>&1 &
+  $PY -m streampi.cli train $FC --frames 1 --init "$RUNS/sg_ft600_t1$SFX/final" --out "$RUNS/sg_focus_t1$SFX" > "$RUNS/sg_focus_t1$SFX.log" 2>&1 &
+  wait
+fi

@@ -52,6 +52,7 @@ class TrainConfig:
     delta: int = 5
     mask: str = "sample"
     where: str | None = None  # episode filter on recorded metadata, e.g. "swaps<=1"
+    focus: str | None = None  # "a:b:w": targets at frame index a..b-1 of their episode drawn w times as often
     val_episodes: int = 0  # held out from the end of the (filtered) episode list
     seed: int = 0
     save_every: int = 500
@@ -180,7 +181,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         step_fn = torch.nn.parallel.DistributedDataParallel(step_fn, find_unused_parameters=True)  # some weights get no gradient from the loss
 
     scfg = SamplerConfig(frames=cfg.frames, horizon=model.config.action_horizon, interval=cfg.interval, delta_min=cfg.delta_min, delta_max=cfg.delta_max, delta=cfg.delta, mask=cfg.mask)
-    sampler = StreamSampler(ds.bounds, scfg, train_eps)
+    focus = tuple(float(x) if i == 2 else int(x) for i, x in enumerate(cfg.focus.split(":"))) if cfg.focus else None
+    sampler = StreamSampler(ds.bounds, scfg, train_eps, focus=focus)
     per_rank = cfg.batch_size // dist.world
     mine = slice(dist.rank * per_rank, (dist.rank + 1) * per_rank)
     use_bf16 = device.type == "cuda"

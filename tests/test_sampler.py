@@ -86,3 +86,11 @@ def test_config_errors():
         SamplerConfig(delta_min=5, delta_max=3)
     with pytest.raises(ValueError):
         SamplerConfig(interval="weird")
+
+
+def test_focus_oversamples_a_frame_range():
+    s = StreamSampler(BOUNDS, SamplerConfig(frames=1), focus=(10, 20, 9.0)).sample(np.random.default_rng(0), 20000)
+    within = s.frames[:, -1] - BOUNDS[s.episode, 0]
+    # episodes 0 (40 frames) and 2 (100) have 10 focus frames each: weight 2*10*9 of 2*10*9 + 123 - 20
+    share = np.mean((within >= 10) & (within < 20))
+    assert abs(share - 180 / (180 + 123)) < 0.02

@@ -85,8 +85,10 @@ class SampleIndices:
 class StreamSampler:
     """Draws sample indices uniformly over all frames of a dataset's episodes."""
 
-    def __init__(self, bounds: np.ndarray, cfg: SamplerConfig, episodes: np.ndarray | None = None):
-        """``bounds``: (E, 2) global [from, to) of each episode; ``episodes``: subset to sample from."""
+    def __init__(self, bounds: np.ndarray, cfg: SamplerConfig, episodes: np.ndarray | None = None, focus: tuple[int, int, float] | None = None):
+        """``bounds``: (E, 2) global [from, to) of each episode; ``episodes``: subset to sample from;
+        ``focus`` = (a, b, w): targets with frame index a <= i < b within their episode are drawn w times
+        as often (e.g. the frames where a memory task's decision is made)."""
         self.bounds = np.asarray(bounds, np.int64)
         self.cfg = cfg
         self.episodes = np.arange(len(self.bounds)) if episodes is None else np.asarray(episodes, np.int64)
@@ -96,13 +98,19 @@ class StreamSampler:
         if np.any(lengths < 1):
             raise ValueError("empty episode in bounds")
         self._cum = np.cumsum(lengths)  # frame k of the subset lies in episode searchsorted(cum, k, 'right')
+        self._p = None
+        if focus is not None:
+            a, b, w = focus
+            within = np.concatenate([np.arange(n) for n in lengths])  # frame index inside its episode
+            weight = np.where((within >= a) & (within < b), float(w), 1.0)
+            self._p = weight / weight.sum()
 
     @property
     def num_frames(self) -> int:
         return int(self._cum[-1])
 
     def sample(self, rng: np.random.Generator, batch: int) -> SampleIndices:
-        k = rng.integers(0, self.num_frames, size=batch)
+        k = rng.integers(0, self.num_frames, size=batch) if self._p is None else rng.choice(self.num_frames, size=batch, p=self._p)
         pos = np.searchsorted(self._cum, k, side="right")
         ep = self.episodes[pos]
         offset = k - np.concatenate([[0], self._cum])[pos]
