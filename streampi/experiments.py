@@ -19,7 +19,8 @@ def _label(r: dict) -> str:
     c = r["config"]
     train = json.loads((Path(c["checkpoint"]) / "config.json").read_text()).get("extra", {}).get("train", {})
     jit = " jitter" if c["jitter"] else ""
-    return f"train T={train.get('frames', '?')} → eval T={c['frames']} {c['cache']}{jit}"
+    run = Path(c["checkpoint"]).parent.name
+    return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']}{jit}"
 
 
 def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR) -> Path:
@@ -59,7 +60,7 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     for p in train_logs:
         recs = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
         cfg = json.loads((p.parent / "final" / "config.json").read_text())["extra"]["train"] if (p.parent / "final").exists() else {}
-        label = f"T={cfg.get('frames', '?')}"
+        label = f"{p.parent.name} (T={cfg.get('frames', '?')})"
         ax.plot([r["step"] for r in recs], [r["loss"] for r in recs], alpha=0.5, label=f"{label} train")
         val = [r for r in recs if "val_loss" in r]
         if val:
