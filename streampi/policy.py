@@ -207,6 +207,7 @@ class StreamPolicy:
                 cache.valid[:, cache.unit_rows(slot)] = False
                 self._rebase()
         else:
+            # lowest free slot: held units stay at the front, so attention reads only their rows
             slot = next(s for s in range(T) if self._slots[s] is None)
         units, valid = self._embed(x)
         start = cache.valid[:, : cache.prefix_len].sum(-1)  # new positions continue after the held units

@@ -42,8 +42,10 @@ def run_layers(
 
     Without a cache the keys are [prefix, actions] of this call and mask is (B, Np+Ns, Np+Ns).
     With a cache, this call's prefix K/V are written to ``cache`` rows ``pre_rows`` (keys before
-    and after RoPE), action K/V to the cache's suffix rows, and attention reads cache rows
-    [0, num_keys); mask is then (B, Np+Ns, num_keys) and must describe those rows.
+    and after RoPE), action K/V to the cache's suffix rows (right after the rows in use), and
+    attention reads cache rows [0, num_keys); mask is then (B, Np+Ns, num_keys) and must describe
+    those rows. ``mask`` is the additive float mask (masks.additive_mask), built once by the
+    caller and shared by every layer (and every denoising step).
     Returns the action stream after the last layer (None if suf is None). The prefix's last-layer
     output is never needed (actions only read prefix keys/values), so it is not computed.
     """

@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import GemmaConfig
+from .masks import additive_mask
 
 Norm = tuple[torch.Tensor, torch.Tensor | None]  # (normalized x, residual gate or None)
 
@@ -73,12 +74,14 @@ def apply_rope(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.T
 
 
 def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Grouped-query attention. q (B, Nq, Hq, d); k, v (B, Nk, Hkv, d); mask (B, Nq, Nk) bool.
+    """Grouped-query attention. q (B, Nq, Hq, d); k, v (B, Nk, Hkv, d); returns (B, Nq, Hq * d).
 
-    Returns (B, Nq, Hq * d). A query row with no allowed key (an invalid token) is let attend
-    everywhere so the arithmetic stays finite; such outputs are never used as valid keys.
+    mask (B, Nq, Nk) is the additive float mask of ``masks.additive_mask`` (0 / -inf, already
+    fixed up for rows with no allowed key), built once per pass by the caller. A bool mask is
+    converted here too, but that costs a conversion per call.
     """
-    mask = mask | ~mask.any(dim=-1, keepdim=True)
+    if mask.dtype == torch.bool:
+        mask = additive_mask(mask, q.dtype)
     out = F.scaled_dot_product_attention(
         q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2), attn_mask=mask[:, None], enable_gqa=True
     )

@@ -17,6 +17,10 @@ Position ids are ``cumsum(valid) - 1`` over the whole prefix, so padding and mas
 advance RoPE and the first visible unit starts at 0; action tokens continue after the prefix
 (``n_valid_prefix + arange(H)``). Because RoPE only depends on position differences, adding the
 same constant to every position (the sliding cache's re-basing) changes nothing.
+
+The bool mask of ``attention_mask`` is the source of truth; ``additive_mask`` turns it into the
+float form the attention op consumes. Callers convert once per pass (training forward, one
+``encode_units``, one whole ``denoise``) and hand the same tensor to every layer and step.
 """
 from __future__ import annotations
 
@@ -52,6 +56,16 @@ def attention_mask(q_block: torch.Tensor, k_block: torch.Tensor, q_valid: torch.
     return allowed & q_valid[..., :, None] & k_valid[..., None, :]
 
 
+def additive_mask(mask: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Bool mask (B, Nq, Nk) -> float (B, Nq, Nk): 0 where allowed, -inf where not.
+
+    A query row with no allowed key (an invalid token) is let attend everywhere instead, so the
+    softmax stays finite; such outputs are never used by valid tokens.
+    """
+    allowed = mask | ~mask.any(dim=-1, keepdim=True)
+    return torch.zeros(mask.shape, dtype=dtype, device=mask.device).masked_fill_(~allowed, float("-inf"))
+
+
 def position_ids(valid: torch.Tensor, start: torch.Tensor | int = 0) -> torch.Tensor:
     """(B, N) long: ``start + cumsum(valid) - 1``; invalid tokens repeat the last valid position.
 
@@ -75,10 +89,23 @@ def prefix_layout(unit_valid: torch.Tensor, token_valid: torch.Tensor, intra_uni
     return block, valid, position_ids(valid)
 
 
+def _with_actions(prefix_block: torch.Tensor, prefix_valid: torch.Tensor, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Block ids and validity (B, N+H) of a prefix (block (B or 1, N), valid (B, N)) followed by H action tokens."""
+    B, device = prefix_valid.shape[0], prefix_valid.device
+    suffix_block = torch.full((B, horizon), SUFFIX_BLOCK, dtype=torch.long, device=device)
+    block = torch.cat([prefix_block.to(device).expand(B, -1), suffix_block], dim=1)
+    valid = torch.cat([prefix_valid, torch.ones(B, horizon, dtype=torch.bool, device=device)], dim=1)
+    return block, valid
+
+
 def full_mask(prefix_block: torch.Tensor, prefix_valid: torch.Tensor, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Mask over [prefix, H action tokens] for training: returns (mask (B, N+H, N+H), suffix_block (1, H))."""
-    B, device = prefix_valid.shape[0], prefix_valid.device
-    suffix_block = torch.full((1, horizon), SUFFIX_BLOCK, dtype=torch.long, device=device)
-    block = torch.cat([prefix_block.to(device).expand(B, -1), suffix_block.expand(B, -1)], dim=1)
-    valid = torch.cat([prefix_valid, torch.ones(B, horizon, dtype=torch.bool, device=device)], dim=1)
-    return attention_mask(block, block, valid, valid), suffix_block
+    block, valid = _with_actions(prefix_block, prefix_valid, horizon)
+    return attention_mask(block, block, valid, valid), block[:1, -horizon:]
+
+
+def action_mask(prefix_block: torch.Tensor, prefix_valid: torch.Tensor, horizon: int) -> torch.Tensor:
+    """(B, H, N+H) bool: the action tokens' rows of ``full_mask`` -- keys are the N prefix rows
+    (e.g. the cache rows in use) followed by the H action tokens."""
+    block, valid = _with_actions(prefix_block, prefix_valid, horizon)
+    return attention_mask(block[:, -horizon:], block, valid[:, -horizon:], valid)

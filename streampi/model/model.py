@@ -23,7 +23,7 @@ from .expert import MoTLayer, run_layers
 from .flow import euler, flow_loss, noisy_actions, sample_time, time_embedding
 from .gemma import AdaRMSNorm, RMSNorm, rope_tables
 from .kvcache import KVCache
-from .masks import SUFFIX_BLOCK, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
+from .masks import action_mask, additive_mask, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
 from .vision import VisionTower
 
 
@@ -101,6 +101,7 @@ class StreamPI(nn.Module):
         cond = self.time_condition(t)
         suf = self.action_in_proj(x_t.to(cond.dtype))
         mask, _ = full_mask(block, valid, c.action_horizon)
+        mask = additive_mask(mask, pre.dtype)
         suf_pos = valid.sum(-1, keepdim=True) + torch.arange(c.action_horizon, device=device)
         out = run_layers(self.layers, pre, suf, cond, self._rope(pos), self._rope(suf_pos), mask)
         return flow_loss(self._velocity(cond, out), target, batch["action_valid"])
@@ -119,35 +120,36 @@ class StreamPI(nn.Module):
         hold valid/block/rotated keys; the new units attend to them under the one mask rule.
         """
         B, k, U, _ = units.shape
+        cache.use_slots(slot, k)
         rows = cache.unit_rows(slot, k)
         valid = valid.reshape(B, k * U)
         block = unit_block_ids(k, U, self.config.intra_unit, first_unit, device=valid.device)[None].expand(B, -1)
         cache.valid[:, rows] = valid
         cache.block[:, rows] = block
         cache.pos[:, rows] = pos
-        P = cache.prefix_len
-        mask = attention_mask(block, cache.block[:, :P], valid, cache.valid[:, :P])
-        run_layers(self.layers, units.reshape(B, k * U, -1), None, None, cache.rope(pos), None, mask,
-                   cache=cache, pre_rows=rows, num_keys=P)
+        n = cache.used_rows  # slots not in use hold no unit: their (masked) rows are not read
+        mask = attention_mask(block, cache.block[:, :n], valid, cache.valid[:, :n])
+        run_layers(self.layers, units.reshape(B, k * U, -1), None, None, cache.rope(pos), None,
+                   additive_mask(mask, cache.k.dtype), cache=cache, pre_rows=rows, num_keys=n)
 
     @torch.no_grad()
     def denoise(self, cache: KVCache, noise: torch.Tensor, num_steps: int | None = None) -> torch.Tensor:
-        """Euler-integrate actions (B, H, A) from noise, attending to the cached prefix (not modified)."""
+        """Euler-integrate actions (B, H, A) from noise, attending to the cached units (not modified).
+
+        Keys are the cache rows in use followed by the action tokens (written at ``suffix_rows``);
+        the mask is built once here for all steps and layers.
+        """
         c = self.config
-        B, H = noise.shape[0], c.action_horizon
-        P = cache.prefix_len
-        rows = cache.suffix_rows
-        cache.valid[:, rows] = True
-        cache.block[:, rows] = SUFFIX_BLOCK
-        suf_block = cache.block[:, rows]
-        mask = attention_mask(suf_block, cache.block, cache.valid[:, rows], cache.valid)  # (B, H, P+H)
-        suf_pos = cache.valid[:, :P].sum(-1, keepdim=True) + torch.arange(H, device=noise.device)
+        H = c.action_horizon
+        n = cache.used_rows
+        mask = additive_mask(action_mask(cache.block[:, :n], cache.valid[:, :n], H), cache.k.dtype)  # (B, H, n+H)
+        suf_pos = cache.valid.sum(-1, keepdim=True) + torch.arange(H, device=noise.device)
         rope_suf = cache.rope(suf_pos)
 
         def velocity(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
             cond = self.time_condition(t)
             suf = self.action_in_proj(x.to(cond.dtype))
-            out = run_layers(self.layers, None, suf, cond, None, rope_suf, mask, cache=cache, num_keys=P + H)
+            out = run_layers(self.layers, None, suf, cond, None, rope_suf, mask, cache=cache, num_keys=n + H)
             return self._velocity(cond, out).float()
 
         return euler(velocity, noise.float(), num_steps or c.num_denoise_steps)
