@@ -8,6 +8,7 @@ keeps the prompt short enough for CPU training. ``decode`` gives back the very s
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 PAD, BOS, EOS = 0, 1, 2
 
@@ -56,6 +57,8 @@ class SentencePieceTokenizer:
             import sentencepiece  # noqa: PLC0415 - optional dependency
         except ImportError as e:
             raise ImportError("SentencePieceTokenizer needs the 'sentencepiece' package (pip install sentencepiece)") from e
+        if not Path(model_path).is_file():  # sentencepiece itself raises a bare RuntimeError
+            raise FileNotFoundError(f"SentencePiece model file not found: {model_path}")
         self._sp = sentencepiece.SentencePieceProcessor(model_file=str(model_path))
         self.vocab_size = self._sp.get_piece_size()
         self.pad_id, self.bos_id, self.eos_id = 0, self._sp.bos_id(), self._sp.eos_id()
