@@ -29,6 +29,7 @@ from nodes import messages as M
 from nodes.keys import SPECS, Keys, check_name
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "zenoh.json5"
+EXIT_GRACE_S = 4.0  # a signalled node that has not exited by then is ended hard (see install_signal_handlers)
 HEARTBEAT_PERIOD = 0.5  # s
 
 
@@ -188,10 +189,22 @@ class Node:
     def stop(self, *_: Any) -> None:
         self.stop_event.set()
 
-    def install_signal_handlers(self) -> None:
-        """SIGINT / SIGTERM end ``running``; the node's loop then returns and calls ``close``."""
-        signal.signal(signal.SIGINT, self.stop)
-        signal.signal(signal.SIGTERM, self.stop)
+    def install_signal_handlers(self, grace: float = EXIT_GRACE_S) -> None:
+        """SIGINT / SIGTERM end ``running``; the node's loop then returns and calls ``close``.
+
+        A signalled process that has not exited ``grace`` seconds later is ended with ``os._exit``:
+        when the supervisor (and the router it hosts) died, a blocked publisher or ``session.close()``
+        can wait on a peer that is gone, and an orphaned node is worse than an unclean exit."""
+
+        def on_signal(*_: Any) -> None:
+            if not self.stop_event.is_set():
+                timer = threading.Timer(grace, os._exit, args=(128 + signal.SIGTERM,))
+                timer.daemon = True
+                timer.start()
+            self.stop()
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
 
     def sleep(self, seconds: float) -> bool:
         """Sleep unless stopped; returns ``running``."""
