@@ -15,6 +15,7 @@ import numpy as np
 from nodes import messages as M
 from nodes.node import Manifest, Node, Port, Rate, add_args, now, setup_logging
 from robot.executor import ChunkExecutor, ExecutorConfig
+from robot.executor.timing import request_realtime_priority
 from streampi.types import ARMS, STATE_DIM, arm_slice
 
 MANIFEST = Manifest(
@@ -41,6 +42,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--watchdog", type=float, default=0.5, help="no fresh chunk for this long -> hold [s]")
     p.add_argument("--lookahead", type=float, default=0.0)
     p.add_argument("--no-collisions", action="store_true", help="skip arm-arm / arm-table checks of chunks")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the control loop under SCHED_FIFO (needs CAP_SYS_NICE; refused -> default scheduler, logged)")
     return p.parse_args(argv)
 
 
@@ -146,6 +149,8 @@ def main(argv: list[str]) -> int:
                          lookahead=args.lookahead, check_collisions=not args.no_collisions)
     node = Node.from_args(MANIFEST, args)
     node.install_signal_handlers()
+    if args.realtime:  # the loop runs on this (main) thread; Zenoh's threads keep the default policy
+        node.log.info("control loop scheduler: %s", request_realtime_priority())
     try:
         ExecutorNode(node, cfg).run()
     finally:

@@ -116,9 +116,14 @@ def _loopback(endpoint: str) -> str:
 
 
 def _die_with_parent() -> None:
-    """Runs in the child before exec: SIGTERM it if the supervisor dies (even by kill -9)."""
+    """Runs in the child before exec: SIGKILL it if the supervisor dies (even by kill -9).
+
+    SIGKILL, not SIGTERM: a Python handler runs only when the main thread gets back to bytecode,
+    and a node whose router died with the supervisor can sit in a blocking Zenoh call forever (seen:
+    an orphaned camera node). Ordered shutdown is the supervisor's own job while it lives.
+    The children are started from the supervisor's main thread, which lives as long as it does."""
     try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except OSError:
         pass
 

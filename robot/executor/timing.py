@@ -6,6 +6,7 @@ waiting the last ``spin`` seconds absorbs that at the cost of that much CPU per 
 """
 from __future__ import annotations
 
+import os
 import time
 
 
@@ -18,3 +19,15 @@ def sleep_until(deadline: float, spin: float = 0.0015) -> float:
     while now < deadline:
         now = time.monotonic()
     return now
+
+
+def request_realtime_priority(priority: int = 10) -> str:
+    """Put the calling thread under SCHED_FIFO if the OS allows it; returns what it runs under.
+
+    On a loaded machine the default scheduler wakes a 200 Hz loop many milliseconds late
+    (``streampi bench executor``: p99 period error 8-46 ms here, 0.1-0.3 ms under SCHED_FIFO)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
+    except (AttributeError, PermissionError, OSError) as e:
+        return f"default (SCHED_FIFO refused: {e.__class__.__name__})"

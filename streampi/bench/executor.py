@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from robot.executor import ChunkExecutor, ExecutorConfig
-from robot.executor.timing import sleep_until
+from robot.executor.timing import request_realtime_priority, sleep_until
 from robot.piper import params
 from streampi.bench import report
 from streampi.types import ActionChunk
@@ -112,14 +112,6 @@ def realtime_loop(seconds: float, hz: float, strategy: str, spin: float) -> dict
     return out
 
 
-def _try_realtime_priority() -> str:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        return "SCHED_FIFO 10"
-    except (AttributeError, PermissionError, OSError) as e:
-        return f"default (SCHED_FIFO refused: {e.__class__.__name__})"
-
-
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="streampi bench executor", description=__doc__.split("\n")[0])
     ap.add_argument("--hz", type=float, default=200.0)
@@ -136,7 +128,7 @@ def main(argv: list[str]) -> int:
         loops.append({**lp, "scheduler": "default"})
     sched = "default"
     if args.realtime:  # the same loops again with a real-time priority, if the OS grants it
-        sched = _try_realtime_priority()
+        sched = request_realtime_priority()
         if sched.startswith("SCHED_FIFO"):
             for lp in (realtime_loop(args.seconds, args.hz, s, args.spin) for s in ("sleep", "sleep+spin")):
                 loops.append({**lp, "scheduler": sched})
