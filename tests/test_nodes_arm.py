@@ -7,22 +7,13 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 
 from fake_piper import FakePiper
 from nodes import messages as M
 from nodes.arm import MANIFEST, ArmNode
-from nodes.node import Node, zenoh_config
+from nodes.node import Node
 from nodes.probe import Probe, free_port, wait_for
 from robot.piper_real import PiperArm
-
-
-@pytest.fixture
-def router():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    r = zenoh.open(zenoh_config(None, [], [ep], "router"))
-    yield ep
-    r.close()
 
 
 def _args(**kw):

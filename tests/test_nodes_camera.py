@@ -5,21 +5,11 @@ import sys
 import cv2
 import numpy as np
 import pytest
-import zenoh
 
 from nodes.camera import Pattern
-from nodes.node import zenoh_config
-from nodes.probe import REPO, Probe, free_port
+from nodes.probe import REPO, Probe
 
 pytestmark = pytest.mark.stack
-
-
-@pytest.fixture
-def router():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    r = zenoh.open(zenoh_config(None, [], [ep], "router"))
-    yield ep
-    r.close()
 
 
 def _run_camera(ep, *args):

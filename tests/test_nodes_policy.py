@@ -7,12 +7,11 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 
 from nodes import messages as M
-from nodes.node import Node, zenoh_config
+from nodes.node import Node
 from nodes.policy import MANIFEST, PolicyNode, Runner, parse, parse_delta
-from nodes.probe import Probe, free_port
+from nodes.probe import Probe
 from streampi.types import CAMERAS, ActionChunk
 
 
@@ -37,13 +36,10 @@ class Recorder(Runner):
 
 
 @pytest.fixture
-def setup():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    router = zenoh.open(zenoh_config(None, [], [ep], "router"))
-    node = Node(MANIFEST, robot="poltest", connect=[ep], heartbeat=False)
-    yield node, ep
+def setup(router):
+    node = Node(MANIFEST, robot="poltest", connect=[router], heartbeat=False)
+    yield node, router
     node.close()
-    router.close()
 
 
 def _args(*extra):
