@@ -28,6 +28,14 @@ else ``obs.instruction``. Each unit's prompt carries the instruction it was enco
 ``on_instruction_change="flush"`` (default) a change empties the cache/window before the new
 step, so the new task starts from a single unit at position 0 (training never mixes
 instructions in a window). With ``"keep"`` old units stay, each with its own old prompt.
+
+Prompt packing (``pack_prompt=True``, default): with the byte tokenizer a unit's prompt length
+depends only on the instruction (one token per state bin), so the cache's units are sized to the
+real prompt (``V * tokens_per_view + len(prompt)`` rows instead of ``config.unit_len``) and
+reallocated when the instruction changes (which flushes anyway). Padding is masked and does not
+advance positions, so the chunks are the same as with padded units, for less work: the tiny
+preset's units shrink from 139 to 27 + 40 + len(instruction) rows. Tokenizers whose prompt length
+varies with the state (SentencePiece) and ``on_instruction_change="keep"`` use padded units.
 """
 from __future__ import annotations
 
@@ -65,6 +73,7 @@ class StreamPolicy:
         seed: int = 0,
         name: str | None = None,
         tokenizer=None,
+        pack_prompt: bool = True,
     ):
         if frames < 1:
             raise ValueError(f"frames must be >= 1, got {frames}")
@@ -93,7 +102,11 @@ class StreamPolicy:
         self.prompt = PromptBuilder(cfg, tokenizer)  # tokenizer: e.g. SentencePieceTokenizer(path) for pi05 weights
         self.device = model.vision_proj.weight.device
         self._gen = torch.Generator(device=self.device).manual_seed(seed)
-        self._cache = model.new_cache(1, frames)  # preallocated once, reused every step
+        # Packing needs one prompt length per instruction: a state-independent length, and no
+        # mixing of instructions in the cache.
+        self.pack_prompt = (pack_prompt and on_instruction_change == "flush"
+                            and bool(getattr(self.prompt.tokenizer, "fixed_length_state", False)))
+        self._cache = model.new_cache(1, frames)  # preallocated; reallocated only for a new unit length
         self._override: str | None = None
         self.reset()
 
@@ -142,6 +155,9 @@ class StreamPolicy:
             raise ValueError(f"state must be {STATE_DIM} finite numbers, got shape {state.shape}")
         instruction = self._override if self._override is not None else obs.instruction
         tokens, tok_valid = self.prompt(instruction, normalize(state, self.norm_stats["state"]))
+        if self.pack_prompt:
+            n = int(tok_valid.sum())  # the real prompt, left-aligned: the rest is padding
+            tokens, tok_valid = tokens[:n], tok_valid[:n]
         d = self.device
         return {
             "images": torch.from_numpy(imgs)[None, None].to(d),
@@ -169,6 +185,7 @@ class StreamPolicy:
         if self._instruction is not None and x["instruction"] != self._instruction and self.on_instruction_change == "flush":
             self._flush()
         self._instruction = x["instruction"]
+        self._size_cache(x["tokens"].shape[-1])
         frame = CachedFrame(seq=self._seq, timestamp=float(obs.timestamp))
         t1 = time.perf_counter()
         if self.mode == "stream":
@@ -190,11 +207,24 @@ class StreamPolicy:
             source="policy",
         )
 
+    def _size_cache(self, prompt_len: int) -> None:
+        """Units of this step have ``prompt_len`` prompt tokens: (re)allocate the cache to match.
+
+        With packing this changes only with the instruction, i.e. right after a flush (the cache
+        is empty then, nothing is lost)."""
+        c = self.config
+        unit_len = c.num_views * c.vision.tokens_per_view + prompt_len
+        if unit_len != self._cache.unit_len:
+            if self._cache.used_units and any(f is not None for f in self._slots):
+                raise RuntimeError("unit length changed while the cache holds units")  # cannot happen: see pack_prompt
+            self._cache = self.model.new_cache(1, self.frames, unit_len=unit_len)
+
     def _embed(self, x: dict) -> tuple[torch.Tensor, torch.Tensor]:
         return self.model.embed_units(x["images"], x["image_valid"], x["tokens"], x["token_valid"])
 
     def _encode_stream(self, x: dict, frame: CachedFrame) -> None:
-        cache, T, U = self._cache, self.frames, self.config.unit_len
+        cache, T = self._cache, self.frames
+        U = cache.unit_len
         held = [s for s in range(T) if self._slots[s] is not None]
         if len(held) == T:
             if self.cache_policy == "tumbling":
@@ -217,7 +247,8 @@ class StreamPolicy:
 
     def _rebase(self) -> None:
         """Positions of the held units, oldest first from 0; re-rotate their cached keys."""
-        cache, U = self._cache, self.config.unit_len
+        cache = self._cache
+        U = cache.unit_len
         order = sorted((f.seq, s) for s, f in enumerate(self._slots) if f is not None)
         if not order:
             return

@@ -56,7 +56,7 @@ def _key_counts(monkeypatch) -> list[int]:
 
 def test_a_filling_cache_attends_only_the_rows_that_hold_units(micro, monkeypatch):
     cfg, model = micro
-    U, H, T = cfg.unit_len, cfg.action_horizon, 3
+    H, T = cfg.action_horizon, 3
     seen = _key_counts(monkeypatch)
     for cache_policy in ("tumbling", "sliding"):
         policy = StreamPolicy(model, frames=T, cache=cache_policy, num_steps=2)
@@ -64,6 +64,7 @@ def test_a_filling_cache_attends_only_the_rows_that_hold_units(micro, monkeypatc
         for step in range(2 * T):
             seen.clear()
             policy.step(obs(), obs.noise(cfg))
+            U = policy._cache.unit_len  # packed prompt: fewer rows than cfg.unit_len
             held = len(policy.cache_status()["entries"])
             assert policy._cache.used_rows == held * U
             encode, denoise = seen[: cfg.backbone.depth - 1], seen[cfg.backbone.depth - 1:]
@@ -81,7 +82,8 @@ def test_reading_only_used_rows_equals_attending_every_masked_row(micro):
     obs = ObsStream(cfg.vision.image_size, seed=2)
     for _ in range(2):
         policy.step(obs())
-    cache, U = policy._cache, cfg.unit_len
+    cache = policy._cache
+    U = cache.unit_len
     held = [cache.k[:, :, : 2 * U].clone(), cache.v[:, :, : 2 * U].clone(), cache.k_raw.clone()]
     noise = torch.from_numpy(obs.noise(cfg))[None]
     used = model.denoise(cache, noise)

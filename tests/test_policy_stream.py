@@ -246,10 +246,11 @@ def test_invalid_arguments_are_refused(micro):
 def test_denoising_leaves_the_prefix_cache_untouched_and_storage_is_never_reallocated(micro):
     cfg, model = micro
     policy = StreamPolicy(model, frames=2, cache="sliding")
+    obs = ObsStream(cfg.vision.image_size, seed=6)
+    policy.step(obs())  # the first step sizes the cache to the packed prompt; then it stays
     cache = policy._cache
     ptrs = [t.data_ptr() for t in (cache.k_raw, cache.k, cache.v, cache.valid, cache.block, cache.pos)]
-    obs = ObsStream(cfg.vision.image_size, seed=6)
-    for _ in range(3):
+    for _ in range(2):
         policy.step(obs())
     P = cache.prefix_len
     before = [cache.k[:, :, :P].clone(), cache.v[:, :, :P].clone(), cache.k_raw.clone(), cache.valid[:, :P].clone()]
@@ -259,3 +260,23 @@ def test_denoising_leaves_the_prefix_cache_untouched_and_storage_is_never_reallo
     assert all(torch.equal(x, y) for x, y in zip(before, after))
     assert torch.equal(a, model.denoise(cache, noise))  # denoising again from the same cache: same chunk
     assert ptrs == [t.data_ptr() for t in (cache.k_raw, cache.k, cache.v, cache.valid, cache.block, cache.pos)]
+
+
+@pytest.mark.parametrize("cache", ["tumbling", "sliding"])
+@pytest.mark.parametrize("mode", ["stream", "recompute"])
+def test_packed_prompt_units_give_the_same_chunks_as_padded_ones(micro, cache, mode):
+    """Packing the prompt (units sized to the real prompt) changes no chunk, across an instruction
+    change to a longer instruction (the cache is resized after the flush)."""
+    cfg, model = micro
+    packed = StreamPolicy(model, frames=3, cache=cache, mode=mode)
+    padded = StreamPolicy(model, frames=3, cache=cache, mode=mode, pack_prompt=False)
+    obs = ObsStream(cfg.vision.image_size, seed=7)
+    lengths = set()
+    for i in range(8):
+        o = obs("pick it" if i >= 4 else None)
+        noise = obs.noise(cfg)
+        a, b = packed.step(o, noise), padded.step(o, noise)
+        lengths.add(packed._cache.unit_len)
+        assert padded._cache.unit_len == cfg.unit_len
+        assert np.abs(a.actions - b.actions).max() < 1e-5
+    assert len(lengths) == 2 and max(lengths) < cfg.unit_len

@@ -61,6 +61,16 @@ def validate_batch(batch: dict[str, torch.Tensor], config: ModelConfig) -> tuple
     return B, T
 
 
+def trim_prompt_padding(tokens: torch.Tensor, token_valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Drop the prompt columns that are padding in every unit of the batch: (B,T,L) -> (B,T,L'),
+    L' = 1 + the last column any unit uses. Padding is masked as a key and does not advance the
+    positions, so the loss is the same; the batch just costs what its longest real prompt costs
+    instead of max_prompt_len."""
+    used = token_valid.flatten(0, -2).any(0).nonzero()
+    length = int(used[-1]) + 1 if used.numel() else 1
+    return tokens[..., :length], token_valid[..., :length]
+
+
 def random_batch(config: ModelConfig, batch_size: int, frames: int, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
     """A batch of random content that satisfies the contract (for tests and benchmarks)."""
     g = generator

@@ -33,7 +33,7 @@ def run_layers(
     cond: torch.Tensor | None,
     rope_pre: Rope | None,
     rope_suf: Rope | None,
-    mask: torch.Tensor,
+    mask: torch.Tensor | None,
     cache: KVCache | None = None,
     pre_rows: slice | None = None,
     num_keys: int | None = None,
@@ -45,7 +45,7 @@ def run_layers(
     and after RoPE), action K/V to the cache's suffix rows (right after the rows in use), and
     attention reads cache rows [0, num_keys); mask is then (B, Np+Ns, num_keys) and must describe
     those rows. ``mask`` is the additive float mask (masks.additive_mask), built once by the
-    caller and shared by every layer (and every denoising step).
+    caller and shared by every layer (and every denoising step), or None where every key is visible.
     Returns the action stream after the last layer (None if suf is None). The prefix's last-layer
     output is never needed (actions only read prefix keys/values), so it is not computed.
     """
@@ -77,7 +77,7 @@ def run_layers(
             k, v = torch.cat(ks, dim=1), torch.cat(vs, dim=1)
         else:
             k, v = cache.keys(i, num_keys)
-        rows = mask if not last or pre is None else mask[:, n_pre:]
+        rows = mask if mask is None or not last or pre is None else mask[:, n_pre:]
         out = attention(torch.cat(qs, dim=1), k, v, rows)
         if pre is not None and not last:
             pre = layer.backbone.finish(pre, out[:, :n_pre], gate_p, None)

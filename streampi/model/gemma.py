@@ -73,20 +73,28 @@ def apply_rope(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.T
     return out.to(x.dtype)
 
 
-def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     """Grouped-query attention. q (B, Nq, Hq, d); k, v (B, Nk, Hkv, d); returns (B, Nq, Hq * d).
 
     mask (B, Nq, Nk) is the additive float mask of ``masks.additive_mask`` (0 / -inf, already
-    fixed up for rows with no allowed key), built once per pass by the caller. A bool mask is
-    converted here too, but that costs a conversion per call.
+    fixed up for rows with no allowed key), built once per pass by the caller, or None where every
+    key is visible. A bool mask is converted here too, but that costs a conversion per call.
     """
-    if mask.dtype == torch.bool:
-        mask = additive_mask(mask, q.dtype)
+    B, Nq, Hq, d = q.shape
+    if mask is None and k.shape[2] == 1:
+        # One KV head (MQA, as pi0.5): fold the heads into the query axis -- q (B, 1, Nq*Hq, d), a
+        # view -- so the kernel reads K/V once for all heads, with no per-head expansion and no
+        # transposes. Each query row attends on its own, so this is the same attention.
+        out = F.scaled_dot_product_attention(q.reshape(B, 1, Nq * Hq, d), k.transpose(1, 2), v.transpose(1, 2))
+        return out.reshape(B, Nq, Hq * d)
+    if mask is not None:
+        if mask.dtype == torch.bool:
+            mask = additive_mask(mask, q.dtype)
+        mask = mask[:, None]
     out = F.scaled_dot_product_attention(
-        q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2), attn_mask=mask[:, None], enable_gqa=True
+        q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2), attn_mask=mask, enable_gqa=True
     )
-    B, H, N, d = out.shape
-    return out.transpose(1, 2).reshape(B, N, H * d)
+    return out.transpose(1, 2).reshape(B, Nq, Hq * d)
 
 
 class GeGLU(nn.Module):

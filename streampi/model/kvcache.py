@@ -16,6 +16,10 @@ lowest free slot, which keeps held units at the front. Action rows may lie in sl
 unit yet (their k/v rows are scratch until a unit is encoded there); held units' rows are never
 written by denoising.
 
+``unit_len`` defaults to ``config.unit_len`` (the prompt padded to max_prompt_len); a policy
+whose prompt length is fixed for an instruction passes the packed length instead
+(``V * tokens_per_view + len(prompt)``), so no padding rows are stored or attended.
+
 Keeping keys before RoPE is what lets the sliding cache re-base positions exactly: ``rotate``
 recomputes ``k`` from ``k_raw`` at new positions in one vectorized op, so nothing accumulates
 rounding error however often positions are re-based (rotating already-rotated keys by -d would).
@@ -29,12 +33,12 @@ from .gemma import apply_rope, rope_tables
 
 
 class KVCache:
-    def __init__(self, config: ModelConfig, batch: int, units: int, device=None, dtype=torch.float32):
+    def __init__(self, config: ModelConfig, batch: int, units: int, device=None, dtype=torch.float32, unit_len: int | None = None):
         c = config.backbone
         self.config = config
         self.units = units
-        self.unit_len = config.unit_len
-        self.prefix_len = units * config.unit_len
+        self.unit_len = config.unit_len if unit_len is None else unit_len
+        self.prefix_len = units * self.unit_len
         self.suffix_len = config.action_horizon
         L, B, P, S = c.depth, batch, self.prefix_len, self.suffix_len
         shape = (L, B, P + S, c.kv_heads, c.head_dim)

@@ -19,7 +19,8 @@ advance RoPE and the first visible unit starts at 0; action tokens continue afte
 same constant to every position (the sliding cache's re-basing) changes nothing.
 
 The bool mask of ``attention_mask`` is the source of truth; ``additive_mask`` turns it into the
-float form the attention op consumes. Callers convert once per pass (training forward, one
+float form the attention op consumes (``additive_mask_or_none``: no mask at all where every key
+is visible). Callers convert once per pass (training forward, one
 ``encode_units``, one whole ``denoise``) and hand the same tensor to every layer and step.
 """
 from __future__ import annotations
@@ -64,6 +65,13 @@ def additive_mask(mask: torch.Tensor, dtype: torch.dtype = torch.float32) -> tor
     """
     allowed = mask | ~mask.any(dim=-1, keepdim=True)
     return torch.zeros(mask.shape, dtype=dtype, device=mask.device).masked_fill_(~allowed, float("-inf"))
+
+
+def additive_mask_or_none(mask: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor | None:
+    """``additive_mask``, or None when every query may attend every key (a streamed unit, or the
+    denoising actions, over a cache of valid tokens): the attention op then runs unmasked, which
+    is its fast path, and gives the same result (an all-zero additive mask changes nothing)."""
+    return None if bool(mask.all()) else additive_mask(mask, dtype)
 
 
 def position_ids(valid: torch.Tensor, start: torch.Tensor | int = 0) -> torch.Tensor:

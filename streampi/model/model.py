@@ -17,13 +17,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .batch import validate_batch
+from .batch import trim_prompt_padding, validate_batch
 from .config import ModelConfig
 from .expert import MoTLayer, run_layers
 from .flow import euler, flow_loss, noisy_actions, sample_time, time_embedding
 from .gemma import AdaRMSNorm, RMSNorm, rope_tables
 from .kvcache import KVCache
-from .masks import action_mask, additive_mask, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
+from .masks import action_mask, additive_mask, additive_mask_or_none, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
 from .vision import VisionTower
 
 
@@ -87,9 +87,10 @@ class StreamPI(nn.Module):
         device = batch["images"].device
         unit_valid = batch["unit_valid"]
         image_valid = batch["image_valid"] & unit_valid[..., None]  # masked units skip the ViT
-        units, tok_valid = self.embed_units(batch["images"], image_valid, batch["tokens"], batch["token_valid"])
+        tokens, token_valid = trim_prompt_padding(batch["tokens"], batch["token_valid"])
+        units, tok_valid = self.embed_units(batch["images"], image_valid, tokens, token_valid)
         block, valid, pos = prefix_layout(unit_valid, tok_valid, c.intra_unit)
-        pre = units.reshape(B, T * c.unit_len, -1)
+        pre = units.reshape(B, -1, units.shape[-1])  # (B, T*U, D), U = this batch's unit length
         actions = batch["actions"]
         noise = batch.get("noise")
         if noise is None:
@@ -107,9 +108,10 @@ class StreamPI(nn.Module):
         return flow_loss(self._velocity(cond, out), target, batch["action_valid"])
 
     # ---- inference with a KV cache ----------------------------------------------------------
-    def new_cache(self, batch: int, units: int) -> KVCache:
+    def new_cache(self, batch: int, units: int, unit_len: int | None = None) -> KVCache:
+        """A cache of ``units`` slots of ``unit_len`` rows (default config.unit_len: padded prompts)."""
         p = self.vision_proj.weight
-        return KVCache(self.config, batch, units, device=p.device, dtype=p.dtype)
+        return KVCache(self.config, batch, units, device=p.device, dtype=p.dtype, unit_len=unit_len)
 
     @torch.no_grad()
     def encode_units(self, cache: KVCache, slot: int, units: torch.Tensor, valid: torch.Tensor, first_unit: int, pos: torch.Tensor) -> None:
@@ -130,7 +132,7 @@ class StreamPI(nn.Module):
         n = cache.used_rows  # slots not in use hold no unit: their (masked) rows are not read
         mask = attention_mask(block, cache.block[:, :n], valid, cache.valid[:, :n])
         run_layers(self.layers, units.reshape(B, k * U, -1), None, None, cache.rope(pos), None,
-                   additive_mask(mask, cache.k.dtype), cache=cache, pre_rows=rows, num_keys=n)
+                   additive_mask_or_none(mask, cache.k.dtype), cache=cache, pre_rows=rows, num_keys=n)
 
     @torch.no_grad()
     def denoise(self, cache: KVCache, noise: torch.Tensor, num_steps: int | None = None) -> torch.Tensor:
@@ -142,7 +144,7 @@ class StreamPI(nn.Module):
         c = self.config
         H = c.action_horizon
         n = cache.used_rows
-        mask = additive_mask(action_mask(cache.block[:, :n], cache.valid[:, :n], H), cache.k.dtype)  # (B, H, n+H)
+        mask = additive_mask_or_none(action_mask(cache.block[:, :n], cache.valid[:, :n], H), cache.k.dtype)  # (B, H, n+H) or None
         suf_pos = cache.valid.sum(-1, keepdim=True) + torch.arange(H, device=noise.device)
         rope_suf = cache.rope(suf_pos)
 
@@ -162,7 +164,7 @@ class StreamPI(nn.Module):
         B, T = unit_valid.shape
         units, tok_valid = self.embed_units(images, image_valid & unit_valid[..., None], tokens, token_valid)
         valid = tok_valid & unit_valid[..., None]
-        cache = self.new_cache(B, T)
+        cache = self.new_cache(B, T, unit_len=units.shape[2])
         pos = position_ids(valid.reshape(B, -1))
         self.encode_units(cache, 0, units, valid, 0, pos)
         if noise is None:

@@ -18,6 +18,7 @@ class ByteTokenizer:
     bin_offset = 3 + 256
     vocab_size = 3 + 256 + 256
     pad_id, bos_id, eos_id = PAD, BOS, EOS
+    fixed_length_state = True  # one token per state bin: the prompt length depends only on the instruction
 
     def encode(self, text: str) -> list[int]:
         return [b + self.byte_offset for b in text.encode("utf-8")]

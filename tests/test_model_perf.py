@@ -1,0 +1,50 @@
+"""Speed-only code paths of the model give the same numbers as the plain ones (no timings here)."""
+import torch
+
+import streampi.model.model as model_module
+from model_testlib import micro_config, random_model
+from streampi.model.batch import random_batch, trim_prompt_padding
+from streampi.model.gemma import attention
+from streampi.model.masks import additive_mask, additive_mask_or_none
+
+torch.set_num_threads(1)
+
+
+def test_unmasked_folded_mqa_attention_equals_the_masked_gqa_path():
+    g = torch.Generator().manual_seed(0)
+    for hkv in (1, 2):
+        q, k, v = torch.randn(2, 5, 4, 8, generator=g), torch.randn(2, 9, hkv, 8, generator=g), torch.randn(2, 9, hkv, 8, generator=g)
+        zeros = torch.zeros(2, 5, 9)
+        assert torch.allclose(attention(q, k, v, None), attention(q, k, v, zeros), atol=1e-6)
+
+
+def test_additive_mask_or_none_is_none_only_when_everything_is_allowed():
+    full = torch.ones(1, 3, 4, dtype=torch.bool)
+    assert additive_mask_or_none(full) is None
+    full[0, 1, 2] = False
+    assert torch.equal(additive_mask_or_none(full), additive_mask(full))
+
+
+def test_trim_prompt_padding_keeps_every_used_column():
+    valid = torch.zeros(2, 3, 10, dtype=torch.bool)
+    valid[0, 1, :4] = True
+    valid[1, 2, :6] = True
+    tokens = torch.arange(60).reshape(2, 3, 10)
+    t, v = trim_prompt_padding(tokens, valid)
+    assert t.shape == (2, 3, 6) and torch.equal(v, valid[..., :6]) and torch.equal(t, tokens[..., :6])
+    t, v = trim_prompt_padding(tokens, torch.zeros_like(valid))
+    assert t.shape == (2, 3, 1)
+
+
+def test_loss_on_trimmed_prompts_equals_the_loss_on_padded_prompts(monkeypatch):
+    cfg = micro_config()
+    model = random_model(cfg)
+    g = torch.Generator().manual_seed(1)
+    batch = random_batch(cfg, 3, 2, g)
+    batch["token_valid"][..., cfg.max_prompt_len // 2 + 1:] = False  # every prompt at most half the slots
+    batch["noise"] = torch.randn(3, cfg.action_horizon, cfg.action_dim, generator=g)
+    batch["time"] = torch.rand(3, generator=g)
+    trimmed = model.loss(batch)
+    monkeypatch.setattr(model_module, "trim_prompt_padding", lambda t, v: (t, v))
+    padded = model.loss(batch)
+    assert abs(float(trimmed) - float(padded)) < 1e-6, (float(trimmed), float(padded))
