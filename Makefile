@@ -40,5 +40,15 @@ run: venv sysdeps
 bench: venv
 	$(BIN)/streampi bench all
 
+# Reads datasets from `streampi record` with LeRobot's own reader (lerobot-dataset 0.4.4) in a separate
+# venv with its exact pins (torch pinned as 2.13.0+cpu: never a CUDA build); not part of `make test`.
+check-lerobot: venv sysdeps
+	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || { echo "check-lerobot needs Python 3.11 as $(PY)"; exit 1; }
+	test -x .venv-lerobot/bin/python || $(PY) -m venv .venv-lerobot
+	cmp -s scripts/check_lerobot.requirements.txt .venv-lerobot/.installed || { \
+	  nice -n 10 .venv-lerobot/bin/pip install -q --no-deps -r scripts/check_lerobot.requirements.txt && \
+	  .venv-lerobot/bin/pip check && cp scripts/check_lerobot.requirements.txt .venv-lerobot/.installed; }
+	nice -n 10 $(BIN)/python scripts/check_lerobot.py --lerobot-python .venv-lerobot/bin/python
+
 clean:
 	rm -rf $(VENV) .pytest_cache
