@@ -78,7 +78,7 @@ def run_layers(
         else:
             k, v = cache.keys(i, num_keys)
         rows = mask if mask is None or not last or pre is None else mask[:, n_pre:]
-        out = attention(torch.cat(qs, dim=1), k, v, rows)
+        out = attention(qs[0] if len(qs) == 1 else torch.cat(qs, dim=1), k, v, rows)
         if pre is not None and not last:
             pre = layer.backbone.finish(pre, out[:, :n_pre], gate_p, None)
             out = out[:, n_pre:]

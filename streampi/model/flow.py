@@ -38,12 +38,18 @@ def time_embedding(t: torch.Tensor, dim: int, min_period: float, max_period: flo
     return torch.cat([angle.sin(), angle.cos()], dim=-1).float()
 
 
-def euler(velocity: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], noise: torch.Tensor, num_steps: int) -> torch.Tensor:
-    """Integrate from x(1) = noise to x(0) with dt = -1/num_steps; velocity(x, t (B,)) -> (B, H, A)."""
+def euler_times(num_steps: int) -> list[float]:
+    """The t at which each Euler step evaluates the velocity: 1, 1 + dt, ..., dt = -1/num_steps."""
+    dt = -1.0 / num_steps
+    return [1.0 + i * dt for i in range(num_steps)]
+
+
+def euler(velocity: Callable[[torch.Tensor, torch.Tensor, int], torch.Tensor], noise: torch.Tensor, num_steps: int) -> torch.Tensor:
+    """Integrate from x(1) = noise to x(0) with dt = -1/num_steps; velocity(x, t (B,), step) -> (B, H, A)."""
     dt = -1.0 / num_steps
     x = noise
     B = noise.shape[0]
-    for i in range(num_steps):
-        t = torch.full((B,), 1.0 + i * dt, device=noise.device, dtype=torch.float32)
-        x = x + dt * velocity(x, t)
+    for i, ti in enumerate(euler_times(num_steps)):
+        t = torch.full((B,), ti, device=noise.device, dtype=torch.float32)
+        x = x + dt * velocity(x, t, i)
     return x

@@ -17,9 +17,9 @@ from .masks import additive_mask
 Norm = tuple[torch.Tensor, torch.Tensor | None]  # (normalized x, residual gate or None)
 
 
-def _rms(x: torch.Tensor, eps: float) -> torch.Tensor:
-    x32 = x.float()
-    return x32 * torch.rsqrt(x32.pow(2).mean(-1, keepdim=True) + eps)
+def _rms(x: torch.Tensor, eps: float, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """x * rsqrt(mean(x^2) + eps) (* weight) in float32; one fused op instead of five."""
+    return F.rms_norm(x.float(), (x.shape[-1],), weight=weight, eps=eps)
 
 
 class RMSNorm(nn.Module):
@@ -29,7 +29,7 @@ class RMSNorm(nn.Module):
         self.weight = nn.Parameter(torch.zeros(dim))
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None) -> Norm:
-        return (_rms(x, self.eps) * (1.0 + self.weight.float())).to(x.dtype), None
+        return _rms(x, self.eps, 1.0 + self.weight.float()).to(x.dtype), None
 
 
 class AdaRMSNorm(nn.Module):
@@ -43,12 +43,25 @@ class AdaRMSNorm(nn.Module):
         nn.init.zeros_(self.dense.weight)
         nn.init.zeros_(self.dense.bias)
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None) -> Norm:
+    def modulation(self, cond: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(1 + scale, shift, gate), each (B, 1, D), for the condition (B, cond_dim)."""
+        scale, shift, gate = self.dense(cond)[:, None, :].chunk(3, dim=-1)
+        return 1.0 + scale.float(), shift.float(), gate
+
+    def forward(self, x: torch.Tensor, cond: "torch.Tensor | Modulations | None" = None) -> Norm:
         if cond is None:
             raise ValueError("AdaRMSNorm needs the time condition")
-        scale, shift, gate = self.dense(cond)[:, None, :].chunk(3, dim=-1)  # each (B, 1, D)
-        y = _rms(x, self.eps) * (1.0 + scale.float()) + shift.float()
+        one_plus_scale, shift, gate = cond[self] if isinstance(cond, Modulations) else self.modulation(cond)
+        y = torch.addcmul(shift, _rms(x, self.eps), one_plus_scale)
         return y.to(x.dtype), gate
+
+
+class Modulations(dict):
+    """``AdaRMSNorm.modulation`` of every adaRMSNorm for one condition, computed ahead of time.
+
+    Passed where a condition tensor goes. Denoising knows every step's t before it starts (t does
+    not depend on x_t), so ``StreamPI.step_modulations`` computes all steps' modulations in one
+    batched pass instead of 2 * depth + 1 small matmuls (and the time MLP) per step."""
 
 
 def residual(x: torch.Tensor, y: torch.Tensor, gate: torch.Tensor | None) -> torch.Tensor:

@@ -20,8 +20,8 @@ from torch import nn
 from .batch import trim_prompt_padding, validate_batch
 from .config import ModelConfig
 from .expert import MoTLayer, run_layers
-from .flow import euler, flow_loss, noisy_actions, sample_time, time_embedding
-from .gemma import AdaRMSNorm, RMSNorm, rope_tables
+from .flow import euler, euler_times, flow_loss, noisy_actions, sample_time, time_embedding
+from .gemma import AdaRMSNorm, Modulations, RMSNorm, rope_tables
 from .kvcache import KVCache
 from .masks import action_mask, additive_mask, additive_mask_or_none, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
 from .vision import VisionTower
@@ -72,6 +72,15 @@ class StreamPI(nn.Module):
         emb = time_embedding(t, c.expert.width, c.time_min_period, c.time_max_period).to(self.time_mlp_in.weight.dtype)
         return F.silu(self.time_mlp_out(F.silu(self.time_mlp_in(emb))))
 
+    def step_modulations(self, times: list[float], batch: int, device=None) -> list[Modulations]:
+        """Every adaRMSNorm's modulation at each of the given times, for a batch of ``batch``:
+        one batched pass over all times (the time MLP, then each norm's dense layer)."""
+        t = torch.tensor(times, dtype=torch.float32, device=device).repeat_interleave(batch)  # (N*B,)
+        cond = self.time_condition(t)
+        per_norm = {m: m.modulation(cond) for m in self.modules() if isinstance(m, AdaRMSNorm)}
+        return [Modulations({m: tuple(v[i * batch:(i + 1) * batch] for v in mod) for m, mod in per_norm.items()})
+                for i in range(len(times))]
+
     def _rope(self, pos: torch.Tensor):
         c = self.config.backbone
         return rope_tables(pos, c.head_dim, self.config.rope_max_wavelength)
@@ -113,7 +122,7 @@ class StreamPI(nn.Module):
         p = self.vision_proj.weight
         return KVCache(self.config, batch, units, device=p.device, dtype=p.dtype, unit_len=unit_len)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def encode_units(self, cache: KVCache, slot: int, units: torch.Tensor, valid: torch.Tensor, first_unit: int, pos: torch.Tensor) -> None:
         """Encode k consecutive units (B, k, U, D) into cache slots slot..slot+k-1.
 
@@ -134,12 +143,13 @@ class StreamPI(nn.Module):
         run_layers(self.layers, units.reshape(B, k * U, -1), None, None, cache.rope(pos), None,
                    additive_mask_or_none(mask, cache.k.dtype), cache=cache, pre_rows=rows, num_keys=n)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def denoise(self, cache: KVCache, noise: torch.Tensor, num_steps: int | None = None) -> torch.Tensor:
         """Euler-integrate actions (B, H, A) from noise, attending to the cached units (not modified).
 
         Keys are the cache rows in use followed by the action tokens (written at ``suffix_rows``);
-        the mask is built once here for all steps and layers.
+        the mask is built once here for all steps and layers, and so is every step's time
+        conditioning (``step_modulations``: it depends on t only, not on x_t).
         """
         c = self.config
         H = c.action_horizon
@@ -147,14 +157,16 @@ class StreamPI(nn.Module):
         mask = additive_mask_or_none(action_mask(cache.block[:, :n], cache.valid[:, :n], H), cache.k.dtype)  # (B, H, n+H) or None
         suf_pos = cache.valid.sum(-1, keepdim=True) + torch.arange(H, device=noise.device)
         rope_suf = cache.rope(suf_pos)
+        num_steps = num_steps or c.num_denoise_steps
+        mods = self.step_modulations(euler_times(num_steps), noise.shape[0], noise.device)
+        dtype = self.action_in_proj.weight.dtype
 
-        def velocity(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            cond = self.time_condition(t)
-            suf = self.action_in_proj(x.to(cond.dtype))
-            out = run_layers(self.layers, None, suf, cond, None, rope_suf, mask, cache=cache, num_keys=n + H)
-            return self._velocity(cond, out).float()
+        def velocity(x: torch.Tensor, t: torch.Tensor, step: int) -> torch.Tensor:
+            suf = self.action_in_proj(x.to(dtype))
+            out = run_layers(self.layers, None, suf, mods[step], None, rope_suf, mask, cache=cache, num_keys=n + H)
+            return self._velocity(mods[step], out).float()
 
-        return euler(velocity, noise.float(), num_steps or c.num_denoise_steps)
+        return euler(velocity, noise.float(), num_steps)
 
     @torch.no_grad()
     def sample_actions(self, images, image_valid, tokens, token_valid, unit_valid, noise: torch.Tensor | None = None,
