@@ -6,7 +6,10 @@
     streampi node policy --policy auto                   # a shipped checkpoint if any, else the expert
 
 δ is fixed (``--delta 5``) or drawn from U{a..b} after every step (``--delta 3-7``, as the paper
-deploys). A step is skipped, counted and reported when a camera's newest frame arrived more than
+deploys). A frame counts once every camera the policy consumes has delivered a new one
+(``--wake views``, default: for the sim, the last view of a render), so a step never pairs a fresh
+view with the previous render's other views (whose older stamp would then date the observation);
+``--wake clock`` counts the ``--clock-camera``'s frames instead. A step is skipped, counted and reported when a camera's newest frame arrived more than
 ``--stale`` seconds ago. Expert mode runs ``sim`` experts on the privileged world state the sim
 node publishes with every frame; its chunks and cache status carry ``expert:<task>`` so a demo is
 never mistaken for the learned policy.
@@ -28,7 +31,7 @@ MANIFEST = Manifest(
     node="policy",
     doc="StreamPolicy (or a scripted expert) every δ frames: cameras + states in, action chunks out",
     reads=(
-        Port("image", "latest frame per camera (model mode); the --clock-camera paces the steps"),
+        Port("image", "latest frame per camera (model mode); a complete set of new views paces the steps"),
         Port("arm_state", "latest joints of both arms: the state in the prompt"),
         Port("world", "privileged world state (expert mode only); paces expert steps"),
         Port("instruction", "language instruction: the task's (source sim) or an operator's override"),
@@ -69,6 +72,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--mode", choices=("stream", "recompute"), default="stream")
     p.add_argument("--delta", type=parse_delta, default=(5, 5), help="step every N frames, or A-B (uniform)")
     p.add_argument("--stale", type=float, default=0.5, help="skip a step if a camera is older than this [s]")
+    p.add_argument("--wake", choices=("views", "clock"), default="views",
+                   help="a frame counts when every consumed camera has a new one (views) or on --clock-camera's")
     p.add_argument("--clock-camera", choices=CAMERAS, default="front")
     p.add_argument("--horizon", type=int, default=50, help="expert chunk length (model: its own)")
     p.add_argument("--instruction", default="", help="instruction until one arrives on the key")
@@ -163,6 +168,8 @@ class PolicyNode:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self.images: dict[str, tuple[M.Image, float]] = {}  # camera -> (message, arrival time)
+        self.frame_arrival = 0.0  # arrival time of the newest view of the last observation
+        self.fresh: set[str] = set()  # cameras with a frame since the last counted frame (--wake views)
         self.state = np.full(STATE_DIM, np.nan, np.float32)
         self.world: tuple[M.WorldState, float] | None = None
         self.instruction = {"sim": "", "operator": ""}
@@ -201,7 +208,14 @@ class PolicyNode:
     def on_image(self, msg: M.Image) -> None:
         with self._lock:
             self.images[msg.camera] = (msg, now())
-        if msg.camera == self.args.clock_camera:
+            if self.args.wake == "clock":
+                counted = msg.camera == self.args.clock_camera
+            else:
+                self.fresh.add(msg.camera)
+                counted = self.fresh.issuperset(self.runner.cameras)
+                if counted:
+                    self.fresh.clear()
+        if counted:
             self._tick()
 
     def on_world(self, msg: M.WorldState) -> None:
@@ -252,6 +266,7 @@ class PolicyNode:
             self.node.rejects.add("image", str(e))
             return None, None, "undecodable frame"
         stamp = min(images[cam][0].timestamp for cam in cams)  # the oldest view bounds the age
+        self.frame_arrival = max(images[cam][1] for cam in cams)  # when the last view used came in
         return Observation(pixels, state, self.current_instruction(), stamp), None, ""
 
     def step_once(self) -> bool:
@@ -288,6 +303,9 @@ class PolicyNode:
         t = now()
         chunk.timings["node_step_s"] = t - t0
         chunk.timings["obs_age_s"] = t - chunk.timestamp  # capture -> chunk ready
+        if obs is not None:  # capture -> last view received -> step start: where the wait goes
+            chunk.timings["capture_to_receive_s"] = self.frame_arrival - obs.timestamp
+            chunk.timings["receive_to_step_s"] = t0 - self.frame_arrival
         self.chunk_pub.put(M.Chunk.from_chunk(chunk, self.seq, sent=t))
         self.cache_pub.put(M.CacheStatus.from_status(self.runner.cache_status(), t))
         self.seq += 1

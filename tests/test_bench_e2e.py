@@ -13,7 +13,7 @@ Q = np.zeros(7, np.float32)
 
 
 def _chunk(seq, stamp, sent, total):
-    c = ActionChunk(np.zeros((4, 14), np.float32), stamp, timings={"total_s": total})
+    c = ActionChunk(np.zeros((4, 14), np.float32), stamp, timings={"total_s": total, "denoise_s": total / 2})
     return M.Chunk.from_chunk(c, seq, sent=sent)
 
 
@@ -31,6 +31,7 @@ def test_analyse_splits_reaction_latency_and_command_age():
     assert r["step_ms"]["median"] == pytest.approx(30.0)
     assert r["publish_to_first_command_ms"]["median"] == pytest.approx(20.0)
     assert r["chunk_interval_ms"]["median"] == pytest.approx(200.0)
+    assert r["stages_ms"]["denoise"]["median"] == pytest.approx(15.0)
     assert r["newer_frames_at_step_start"]["max"] == 1  # the 1.01 frame existed when chunk 0's step began
     ages = [c.timestamp - c.chunk_stamp for c in commands if c.chunk_seq is not None]
     assert r["commands"] == len(ages) and r["command_obs_age_ms"]["max"] == pytest.approx(max(ages) * 1e3)
@@ -71,7 +72,9 @@ def test_e2e_smoke_run_writes_every_field(tmp_path):
     (run,) = doc["runs"]
     for key in ("reaction_ms", "capture_to_step_start_ms", "step_ms", "publish_to_first_command_ms",
                 "command_obs_age_ms", "chunk_interval_ms", "newer_frames_at_step_start", "chunks", "commands",
-                "delta", "startup_s", "node_cpu_percent", "sim_status", "policy_status", "executor_status", "sim_real_time_factor"):
+                "delta", "startup_s", "node_cpu_percent", "sim_status", "policy_status", "executor_status", "sim_real_time_factor",
+                "stages_ms"):
         assert key in run, key
+    assert set(e2e.STAGES.values()) <= set(run["stages_ms"])
     assert run["delta"] == 3 and run["commands"] > 0
     assert {"reaction_p50_ms", "best_p50_ms", "met"} <= set(doc["target"])

@@ -84,6 +84,25 @@ def test_steps_every_delta_frames_and_publishes_chunks(setup):
         assert [m.seq for m in p.messages("chunk")] == [0, 1, 2]
 
 
+def test_a_frame_counts_once_every_view_of_the_render_is_in(setup):
+    """--wake views (default): the front view alone wakes nothing; the step after the last view
+    sees one render (one stamp). --wake clock: the clock camera's frame counts on its own."""
+    node, _ = setup
+    pn = PolicyNode(node, Recorder(), _args("--delta", "1"))
+    _state(pn)
+    _frame(pn, 0)
+    pn._wake.clear()
+    _frame(pn, 1, cams=("front",), stamp=1.0)
+    assert not pn._wake.is_set()
+    _frame(pn, 1, cams=("left_wrist", "right_wrist"), stamp=1.0)
+    assert pn._wake.is_set()
+    obs, _, why = pn._observation()
+    assert why == "" and obs.timestamp == 1.0
+    clock = PolicyNode(node, Recorder(), _args("--delta", "1", "--wake", "clock"))
+    _frame(clock, 0, cams=("front",))
+    assert clock._wake.is_set()
+
+
 def test_random_delta_stays_in_range(setup):
     node, _ = setup
     pn = PolicyNode(node, Recorder(), _args("--delta", "3-7"))

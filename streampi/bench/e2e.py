@@ -39,6 +39,10 @@ from streampi.bench.stats import loadavg, summary
 from streampi.types import CONTROL_HZ, STATE_DIM
 
 TARGET_P50_MS = 60.0
+# Per-chunk stage timers (ActionChunk.timings keys) -> names in the JSON, in pipeline order:
+# render + publish + transport of the last view used, its wait in the node, the policy step's parts.
+STAGES = {"capture_to_receive_s": "capture -> last view received", "receive_to_step_s": "received -> step start",
+          "preprocess_s": "preprocess", "encode_s": "encode", "denoise_s": "denoise"}
 STACK = """\
 robot = "{robot}"
 [[node]]
@@ -49,7 +53,7 @@ env = {{ OMP_NUM_THREADS = "1" }}
 [[node]]
 name = "policy"
 args = ["--policy", "{policy}", "--frames", "{frames}", "--cache", "{cache}", "--mode", "{mode}",
-        "--delta", "{delta}", "--threads", "{threads}", "--clock-camera", "{clock_camera}"]
+        "--delta", "{delta}", "--threads", "{threads}", "--wake", "{wake}", "--clock-camera", "{clock_camera}"]
 restart = "no"
 env = {{ OMP_NUM_THREADS = "{threads}" }}
 [[node]]
@@ -104,6 +108,7 @@ def analyse(chunks: list[tuple[float, Any]], commands: list[Any], frames: list[A
         ages.append(c.timestamp - c.chunk_stamp)
     frame_stamps = np.array(sorted(f.timestamp for f in frames))
     reaction, wait, step, out, behind, missing = [], [], [], [], [], 0
+    stages: dict[str, list[float]] = {k: [] for k in STAGES}
     for arrived, ch in chunks:
         if not t0 <= ch.sent <= t1 - 0.5:  # leave time for the command after the last chunk
             continue
@@ -116,6 +121,9 @@ def analyse(chunks: list[tuple[float, Any]], commands: list[Any], frames: list[A
         wait.append(start - ch.timestamp)
         step.append(total)
         out.append(first_cmd[ch.seq] - ch.sent)
+        for key in STAGES:
+            if key in ch.timings:
+                stages[key].append(ch.timings[key])
         if frame_stamps.size:  # frames rendered after this observation and before the step began
             behind.append(int(np.sum((frame_stamps > ch.timestamp + 1e-6) & (frame_stamps <= start))))
     intervals = np.diff(sorted(ch.sent for _, ch in chunks if t0 <= ch.sent <= t1))
@@ -128,6 +136,8 @@ def analyse(chunks: list[tuple[float, Any]], commands: list[Any], frames: list[A
         "command_obs_age_ms": summary(ages),
         "chunk_interval_ms": summary(intervals),
         "newer_frames_at_step_start": summary(behind, scale=1.0),
+        # the chunk's own timers (policy node + StreamPolicy), p50 etc. in ms per stage
+        "stages_ms": {STAGES[k]: summary(v) for k, v in stages.items() if v},
     }
 
 
@@ -149,7 +159,7 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
 
     toml = STACK.format(robot=args.robot, task=args.task, image_size=args.image_size, fps=args.fps, policy=policy,
                         frames=args.frames, cache=args.cache, mode=args.mode, delta=delta, threads=args.threads,
-                        clock_camera=args.clock_camera, hz=args.hz)
+                        wake=args.wake, clock_camera=args.clock_camera, hz=args.hz)
     with LaunchedStack(toml, workdir, name=f"e2e_delta{delta}") as stack, \
             Probe(args.robot, stack.endpoint, keep=1_000_000) as probe:
         probe.watch("chunk")
@@ -192,7 +202,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--image-size", type=int, default=96)
     p.add_argument("--fps", type=float, default=CONTROL_HZ)
     p.add_argument("--hz", type=float, default=200.0, help="executor rate")
-    p.add_argument("--clock-camera", default="front", help="camera whose frames pace the policy")
+    p.add_argument("--wake", choices=("views", "clock"), default="views",
+                   help="policy node: step on a complete set of new views (views) or on the clock camera's frame")
+    p.add_argument("--clock-camera", default="front", help="camera whose frames pace the policy with --wake clock")
     p.add_argument("--duration", type=float, default=20.0, help="measured seconds per δ")
     p.add_argument("--settle", type=float, default=2.0, help="seconds between the first command and measuring")
     p.add_argument("--startup", type=float, default=120.0, help="max seconds until the first command")
@@ -228,6 +240,11 @@ def main(argv: list[str]) -> int:
     text = report.format_table(
         ["δ [frames]", "chunks", "reaction p50 ms", "reaction p99 ms", "capture→step p50", "step p50",
          "publish→cmd p50", "chunk interval p50", "cmd obs age p50", "cmd obs age p99"], rows)
+    text += "\n\nwhere a reaction goes (p50 per stage, ms; the stages' p50s need not add up to the reaction p50):\n\n"
+    names = list(STAGES.values())
+    text += report.format_table(["δ [frames]", *names, "publish→cmd", "reaction"], [
+        [r["delta"], *(f"{r['stages_ms'][n]['median']:.1f}" if n in r.get("stages_ms", {}) else "" for n in names),
+         f"{r['publish_to_first_command_ms']['median']:.1f}", f"{r['reaction_ms']['median']:.1f}"] for r in runs])
     p50 = min(r["reaction_ms"]["median"] for r in runs)
     met = p50 <= TARGET_P50_MS
     text += f"\n\nreaction p50 (best δ) = {p50:.1f} ms (target <= {TARGET_P50_MS:.0f} ms: {'met' if met else 'MISSED'})"
@@ -236,7 +253,7 @@ def main(argv: list[str]) -> int:
         "preset_overrides": overrides,
         "frames": args.frames, "cache": args.cache, "mode": args.mode, "policy_threads": args.threads,
         "task": args.task, "image_size": args.image_size, "fps": args.fps, "executor_hz": args.hz,
-        "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
+        "wake": args.wake, "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
         "loadavg_start": load_start, "loadavg_end": loadavg(), "wall_s": time.monotonic() - t_start,
         "runs": runs, "target": {"reaction_p50_ms": TARGET_P50_MS, "best_p50_ms": p50, "met": met},
     }
