@@ -1,12 +1,13 @@
 """``make check-lerobot``: open datasets written by ``streampi record`` with LeRobot's own reader.
 
     .venv/bin/python scripts/check_lerobot.py --lerobot-python .venv-lerobot/bin/python
+    .venv/bin/python scripts/check_lerobot.py --dataset /work/runs/sg2_easy_touch   # an existing one, read only
 
 Records a small dataset per video codec with ``streampi record``, reads it with our reader
 (``streampi.data.lerobot.LeRobotDataset``) and with LeRobot's ``LeRobotDataset("local/<name>",
 root=<dir>)`` (package ``lerobot-dataset`` 0.4.4, module ``ledataset``), and compares every frame:
 indices, timestamp, state, action and task string must be identical; images are compared as
-uint8 against our decoded frames (max abs diff and PSNR). It also reads history windows through
+uint8 against our decoded frames (pass: max abs diff <= IMAGE_MAX_ABS_DIFF; PSNR reported). It also reads history windows through
 LeRobot's ``delta_timestamps`` (the episode bounds ``dataset_from/to_index``) and one episode
 alone (``episodes=[e]``). Writes docs/results/lerobot_check.json and .md.
 
@@ -32,6 +33,12 @@ REPO = Path(__file__).resolve().parents[1]
 CODECS = ("libsvtav1", "libx264")  # the two codecs `streampi record --codec` offers
 WINDOW_PAST = (-2, -1, 0)  # history window (frames) read through LeRobot's delta_timestamps
 WINDOW_FUTURE = tuple(range(8))  # action chunk window (frames)
+# Images: the same mp4 decoded by LeRobot (torchcodec) and by us (PyAV). AV1 and H.264 decoding is
+# bit-exact by the codecs' specs, so only the YUV -> RGB conversion could round differently between
+# FFmpeg builds; allow that much per pixel and no more (measured: 0 with FFmpeg 5 and FFmpeg 7). A frame
+# off by one differs by up to 240 here, while its PSNR (about 33 dB on these mostly static scenes) would
+# pass a PSNR threshold, so the check is on the max abs difference; PSNR is reported as a figure.
+IMAGE_MAX_ABS_DIFF = 2
 FFMPEG_LIBS = ("avutil", "avcodec", "avformat", "avdevice", "avfilter", "swscale", "swresample")
 
 
@@ -302,8 +309,8 @@ def compare(root: Path, theirs_npz: Path, theirs: dict) -> dict:
         want = idx[:, None] + np.asarray(deltas)[None]
         pad = (want < bounds[:, :1]) | (want >= bounds[:, 1:])
         clamped = np.clip(want, bounds[:, :1], bounds[:, 1:] - 1)
-        if name == "front":  # decoded video: same tolerance as the per-frame check (max abs diff)
-            bad = np.abs(ours_arr[clamped].astype(np.int16) - t[key].astype(np.int16)).max() > max(r.get("max_abs_diff", 0) for r in res["images"].values())
+        if name == "front":  # decoded video: the same tolerance as the per-frame check
+            bad = np.abs(ours_arr[clamped].astype(np.int16) - t[key].astype(np.int16)).max() > IMAGE_MAX_ABS_DIFF
         else:
             bad = not np.array_equal(ours_arr[clamped], t[key])
         win_bad += int(bad) + int(not np.array_equal(pad, t[f"{key}_pad"]))
@@ -313,7 +320,7 @@ def compare(root: Path, theirs_npz: Path, theirs: dict) -> dict:
     res["uint8_residual"] = theirs["uint8_residual"]
     res["lerobot_read_s"] = theirs["read_s"]
     res["passed"] = (all(v == 0 for v in mm.values()) and all(meta_ok.values()) and win_bad == 0 and res["single_episode"]["ok"]
-                     and theirs["uint8_residual"] < 1e-3 and all("error" not in r for r in res["images"].values()))
+                     and theirs["uint8_residual"] < 1e-3 and all(r.get("max_abs_diff", 256) <= IMAGE_MAX_ABS_DIFF for r in res["images"].values()))
     return res
 
 
@@ -356,7 +363,7 @@ def write_results(results: dict, env_info: dict, args: argparse.Namespace, comma
         "bitwise, and the task string of every frame; info totals, fps, tasks, episode lengths, video keys and "
         "stats.json as LeRobot loads them.",
         "- Images: LeRobot's float32 (3, H, W) frames times 255 are integers again (residual "
-        f"{max(r['uint8_residual'] for r in results.values()):.1e}); compared as uint8 with our PyAV decode of the same mp4"
+        f"{max(r['uint8_residual'] for r in results.values()):.1e}); compared as uint8 with our PyAV decode of the same mp4 (pass: max |diff| <= {IMAGE_MAX_ABS_DIFF})"
         + (" — identical pixels (PSNR inf)." if psnr_inf else "."),
         f"- Windows: `delta_timestamps` history {list(WINDOW_PAST)} frames (state, front camera) and action chunk "
         f"{WINDOW_FUTURE[0]}..{WINDOW_FUTURE[-1]} at the first, second, middle and last two frames of every episode: "
@@ -380,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ffmpeg-from-pyav", action="store_true", help="give torchcodec PyAV's FFmpeg even where the system has one")
     ap.add_argument("--keep", default=None, help="record into this folder and keep it (default: a temporary folder)")
     ap.add_argument("--results-dir", default=None, help="default docs/results")
+    ap.add_argument("--dataset", action="append", default=[], metavar="DIR",
+                    help="check this existing dataset instead of recording (read only; printed, not written to docs/results)")
     # internal: the LeRobot side, run inside .venv-lerobot
     ap.add_argument("--probe", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--dump", nargs=2, metavar=("ROOT", "NPZ"), help=argparse.SUPPRESS)
@@ -399,18 +408,23 @@ def main(argv: list[str] | None = None) -> int:
     try:
         env, env_info = lerobot_env(args.lerobot_python, work, args.ffmpeg_from_pyav)
         results: dict = {}
-        for codec in args.codecs.split(","):
-            name = f"{args.task}_{codec}"
-            root = work / name
-            if root.exists():
-                shutil.rmtree(root)
-            rec_s = record(root, codec, args.episodes, args.task, args.image_size)
+        todo = [(Path(d).resolve(), None) for d in args.dataset] or [(work / f"{args.task}_{c}", c) for c in args.codecs.split(",")]
+        for root, codec in todo:
+            name = root.name
+            rec_s = 0.0
+            if codec is not None:
+                if root.exists():
+                    shutil.rmtree(root)
+                rec_s = record(root, codec, args.episodes, args.task, args.image_size)
             theirs = run_lerobot(args.lerobot_python, ["--dump", str(root), str(work / f"{name}.npz")], env)
             env_info.update({k: theirs[k] for k in ("video_backend", "torchvision_patched")})
             r = compare(root, work / f"{name}.npz", theirs)
             r.update(codec=codec, record_s=round(rec_s, 1))
             results[name] = r
             print(json.dumps({name: r}, default=float))
+        if args.dataset:
+            print("check-lerobot (existing datasets):", "PASS" if all(r["passed"] for r in results.values()) else "FAIL")
+            return 0 if all(r["passed"] for r in results.values()) else 1
         command = "make check-lerobot  # " + " ".join(["scripts/check_lerobot.py", *(argv if argv is not None else sys.argv[1:])])
         write_results(results, env_info, args, command)
         passed = all(r["passed"] for r in results.values())
