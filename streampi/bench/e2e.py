@@ -58,7 +58,7 @@ restart = "no"
 env = {{ OMP_NUM_THREADS = "{threads}" }}
 [[node]]
 name = "executor"
-args = ["--hz", "{hz}"]
+args = ["--hz", "{hz}"{executor_extra}]
 restart = "no"
 env = {{ OMP_NUM_THREADS = "1" }}
 """
@@ -159,7 +159,8 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
 
     toml = STACK.format(robot=args.robot, task=args.task, image_size=args.image_size, fps=args.fps, policy=policy,
                         frames=args.frames, cache=args.cache, mode=args.mode, delta=delta, threads=args.threads,
-                        wake=args.wake, clock_camera=args.clock_camera, hz=args.hz)
+                        wake=args.wake, clock_camera=args.clock_camera, hz=args.hz,
+                        executor_extra=', "--no-collisions"' if args.no_collisions else "")
     with LaunchedStack(toml, workdir, name=f"e2e_delta{delta}") as stack, \
             Probe(args.robot, stack.endpoint, keep=1_000_000) as probe:
         probe.watch("chunk")
@@ -202,6 +203,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--image-size", type=int, default=96)
     p.add_argument("--fps", type=float, default=CONTROL_HZ)
     p.add_argument("--hz", type=float, default=200.0, help="executor rate")
+    p.add_argument("--no-collisions", action="store_true",
+                   help="diagnostic: the executor skips its collision check of each chunk (to size that stage)")
     p.add_argument("--wake", choices=("views", "clock"), default="views",
                    help="policy node: step on a complete set of new views (views) or on the clock camera's frame")
     p.add_argument("--clock-camera", default="front", help="camera whose frames pace the policy with --wake clock")
@@ -211,7 +214,10 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--robot", default="e2e", help="key namespace of the benchmark stack")
     p.add_argument("--workdir", default=None, help="keep the stack's logs here (default: a temporary dir)")
     p.add_argument("--out", default=None, help="results directory (default docs/results)")
+    p.add_argument("--name", default="e2e", help="results file name (e2e...)")
     args = p.parse_args(argv)
+    if not args.name.startswith("e2e"):
+        p.error("--name must start with 'e2e' (the results page groups files by that prefix)")
     args.deltas = [int(d) for d in args.deltas.split(",") if d]
     if not args.deltas or min(args.deltas) < 1:
         p.error("--deltas must be positive integers")
@@ -253,9 +259,9 @@ def main(argv: list[str]) -> int:
         "preset_overrides": overrides,
         "frames": args.frames, "cache": args.cache, "mode": args.mode, "policy_threads": args.threads,
         "task": args.task, "image_size": args.image_size, "fps": args.fps, "executor_hz": args.hz,
-        "wake": args.wake, "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
+        "executor_collision_check": not args.no_collisions, "wake": args.wake, "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
         "loadavg_start": load_start, "loadavg_end": loadavg(), "wall_s": time.monotonic() - t_start,
         "runs": runs, "target": {"reaction_p50_ms": TARGET_P50_MS, "best_p50_ms": p50, "met": met},
     }
-    report.write("e2e", payload, text, " ".join(["streampi bench e2e", *argv]), out_dir=args.out)
+    report.write(args.name, payload, text, " ".join(["streampi bench e2e", *argv]), out_dir=args.out)
     return 0

@@ -86,18 +86,22 @@ class Frames:
         return Observation(self.obs[k], self.state[k], "pick up the cup and place it in the bowl", self.i / 30.0)
 
 
-def cache_bytes(model: StreamPI, frames: int) -> dict[str, int]:
-    """KV-cache sizes: per frame (unit) and the whole preallocated cache for T frames."""
+def cache_bytes(model: StreamPI, frames: int, unit_len: int | None = None) -> dict[str, int]:
+    """KV-cache sizes: per frame (unit) and the whole preallocated cache for T frames.
+
+    ``unit_len``: the policy's rows per unit (packed prompt), default the padded config.unit_len."""
     c = model.config
     b = c.backbone
     elem = model.vision_proj.weight.element_size()
     row = b.depth * b.kv_heads * b.head_dim * elem  # one token's K (or V) over all layers
-    cache = model.new_cache(1, frames)
+    cache = model.new_cache(1, frames, unit_len=unit_len)
+    U = cache.unit_len
     allocated = sum(t.numel() * t.element_size() for t in (cache.k_raw, cache.k, cache.v, cache.valid, cache.block, cache.pos))
     return {
-        "tokens_per_frame": c.unit_len,
-        "kv_bytes_per_frame": 2 * row * c.unit_len,  # rotated K + V, what a usual KV cache holds
-        "cache_bytes_per_frame": 3 * row * c.unit_len,  # + K before RoPE (kept for exact re-basing)
+        "tokens_per_frame": U,
+        "padded_tokens_per_frame": c.unit_len,  # with the prompt padded to max_prompt_len
+        "kv_bytes_per_frame": 2 * row * U,  # rotated K + V, what a usual KV cache holds
+        "cache_bytes_per_frame": 3 * row * U,  # + K before RoPE (kept for exact re-basing)
         "cache_bytes_allocated": int(allocated),  # T frames + the action rows + masks/positions
     }
 
@@ -148,7 +152,7 @@ def result(case: Case, model: StreamPI) -> dict[str, Any]:
         "cycle_ms": _ms(case.samples, "step_s"),
         "by_fill_ms": {str(k): float(np.mean([s["step_s"] for s in case.samples if s["fill"] == k]) * 1e3)
                        for k in sorted({s["fill"] for s in case.samples})},
-        **cache_bytes(model, case.frames),
+        **cache_bytes(model, case.frames, case.policy._cache.unit_len),
     }
     return out
 
@@ -207,6 +211,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--profile-steps", type=int, default=3, help="profiled steps per profiled case (0: none)")
     p.add_argument("--no-memory", action="store_true", help="skip the memory pass")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-pack", action="store_true", help="pad every unit's prompt to max_prompt_len (the layout before packing)")
     p.add_argument("--name", default=None, help="results file name (default latency_<presets>)")
     p.add_argument("--out", default=None, help="results directory (default docs/results)")
     args = p.parse_args(argv)
@@ -235,7 +240,8 @@ def main(argv: list[str]) -> int:
         torch.manual_seed(args.seed)
         model = StreamPI(preset(name)).to(device=device, dtype=dtype).eval()
         frames = Frames(model.config.vision.image_size, args.seed)
-        cases = [Case(name, T, cache, mode, StreamPolicy(model, frames=T, cache=cache, mode=mode, seed=args.seed))
+        cases = [Case(name, T, cache, mode, StreamPolicy(model, frames=T, cache=cache, mode=mode, seed=args.seed,
+                                                                pack_prompt=not args.no_pack))
                  for cache in args.caches for mode in args.modes for T in args.frames]
         for case in cases:
             case.warm_up(frames, args.warmup)
@@ -276,7 +282,7 @@ def main(argv: list[str]) -> int:
     payload = {
         "presets": args.presets, "frames": args.frames, "caches": args.caches, "modes": args.modes,
         "trials": args.trials, "warmup": args.warmup, "threads": torch.get_num_threads(), "device": str(device),
-        "dtype": args.dtype, "loadavg_start": load_start, "loadavg_end": loadavg(),
+        "dtype": args.dtype, "pack_prompt": not args.no_pack, "loadavg_start": load_start, "loadavg_end": loadavg(),
         "wall_s": time.monotonic() - t_start, "paper_ms": {str(k): v for k, v in PAPER_MS.items()},
         "results": results, "targets": checks, "targets_metric": headline, "targets_by_metric": by_metric,
         "profiles": profiles,

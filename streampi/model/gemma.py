@@ -65,7 +65,7 @@ class Modulations(dict):
 
 
 def residual(x: torch.Tensor, y: torch.Tensor, gate: torch.Tensor | None) -> torch.Tensor:
-    return x + y if gate is None else x + y * gate
+    return x + y if gate is None else torch.addcmul(x, y, gate)  # x + y * gate in one op
 
 
 def rope_tables(pos: torch.Tensor, head_dim: int, max_wavelength: float) -> tuple[torch.Tensor, torch.Tensor]:
