@@ -88,6 +88,39 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     return out_dir / f"{name}.md"
 
 
+def _decision_batch(model, stats, dataset: str, frames: int, episodes: list[int], offsets, delta: int):
+    """Shell game samples at ``release + o`` for each episode and offset, history at a fixed
+    interval ``delta``, every unit visible: (builder, SampleIndices, per-sample meta)."""
+    import numpy as np
+
+    from sim.tasks.shell_game import FPS, release_time
+    from streampi.data.batches import BatchBuilder
+    from streampi.data.framecache import FrameCache
+    from streampi.data.lerobot import LeRobotDataset
+    from streampi.data.sampler import SampleIndices, action_indices, history_indices
+    from streampi.types import CAMERAS
+
+    ds = LeRobotDataset(dataset)
+    cache = FrameCache.build(ds, cameras=CAMERAS[: model.config.num_views])
+    builder = BatchBuilder(ds, cache, model.config, stats)
+    targets, starts, ends, meta = [], [], [], []
+    for e in episodes:
+        a, b = ds.bounds[e]
+        ep = ds.episodes[e]
+        f_release = int(round(release_time(ep["extra/swaps"]) * FPS))
+        for o in offsets:
+            targets.append(a + f_release + o)
+            starts.append(a)
+            ends.append(b)
+            meta.append({"episode": int(e), "swaps": int(ep["extra/swaps"]), "offset": int(o),
+                         "final_slot": "LMR".index(ep["extra/pattern"][-1])})
+    t, st, en = (np.asarray(x, np.int64) for x in (targets, starts, ends))
+    idx_frames = history_indices(t, st, np.full((len(t), frames - 1), delta, np.int64))
+    acts, valid = action_indices(t, en, model.config.action_horizon)
+    idx = SampleIndices(idx_frames, np.ones((len(t), frames), bool), acts, valid, np.zeros(len(t), np.int64))
+    return builder, idx, meta
+
+
 def decision_loss(checkpoint: str, dataset: str, frames: int, episodes: list[int], offsets: range = range(0, 12),
                   delta: int = 5, reps: int = 4, seed: int = 0) -> dict:
     """Shell game: flow-matching loss on the frames right after the game master lets go (the only
@@ -96,38 +129,68 @@ def decision_loss(checkpoint: str, dataset: str, frames: int, episodes: list[int
     import numpy as np
     import torch
 
-    from sim.tasks.shell_game import FPS, release_time
     from streampi import checkpoint as ckpt
-    from streampi.data.batches import BatchBuilder
-    from streampi.data.framecache import FrameCache
-    from streampi.data.lerobot import LeRobotDataset
-    from streampi.data.sampler import SampleIndices, action_indices, history_indices
-    from streampi.types import CAMERAS
 
     model, stats = ckpt.load(checkpoint)
     model.eval()
-    ds = LeRobotDataset(dataset)
-    cache = FrameCache.build(ds, cameras=CAMERAS[: model.config.num_views])
-    builder = BatchBuilder(ds, cache, model.config, stats)
-    targets, starts, ends = [], [], []
-    for e in episodes:
-        a, b = ds.bounds[e]
-        f_release = int(round(release_time(ds.episodes[e]["extra/swaps"]) * FPS))
-        for o in offsets:
-            targets.append(a + f_release + o)
-            starts.append(a)
-            ends.append(b)
-    t, st, en = (np.asarray(x, np.int64) for x in (targets, starts, ends))
-    idx_frames = history_indices(t, st, np.full((len(t), frames - 1), delta, np.int64))
-    acts, valid = action_indices(t, en, model.config.action_horizon)
-    idx = SampleIndices(idx_frames, np.ones((len(t), frames), bool), acts, valid, np.zeros(len(t), np.int64))
+    builder, idx, _ = _decision_batch(model, stats, dataset, frames, episodes, offsets, delta)
     losses = []
     with torch.no_grad():
         for r in range(reps):
             batch = builder.build(idx, np.random.default_rng([seed, r]))
             losses.append(float(model.loss(batch)))
-    return {"checkpoint": checkpoint, "frames": frames, "delta": delta, "samples": len(t), "reps": reps,
+    return {"checkpoint": checkpoint, "frames": frames, "delta": delta, "samples": len(idx.frames), "reps": reps,
             "loss": float(np.mean(losses)), "loss_per_rep": losses}
+
+
+def nearest_reference_hits(pred, target, keys: list, slot) -> dict:
+    """{key: [hit per sample]}: sample i hits when its prediction (N, H, A) is nearest (L2) to the
+    reference of its own slot, a reference being the mean target of the samples with the same key
+    and slot; a slot with no sample under a key is never chosen."""
+    import numpy as np
+
+    keys_arr = np.array([hash(k) for k in keys])
+    out: dict = {}
+    for i, key in enumerate(keys):
+        same = keys_arr == keys_arr[i]
+        d = [float(np.linalg.norm(pred[i] - target[same & (slot == s)].mean(0))) if np.any(same & (slot == s)) else np.inf
+             for s in range(3)]
+        out.setdefault(key, []).append(bool(int(np.argmin(d)) == slot[i]))
+    return out
+
+
+def decision_accuracy(checkpoint: str, dataset: str, frames: int, episodes: list[int], offsets=(-2, 1, 3, 6),
+                      delta: int = 5, reps: int = 3, seed: int = 0) -> dict:
+    """Shell game memory probe without a simulator: which cup does the sampled action chunk go for?
+
+    At ``release + o`` (o < 0: the cue is still in view) the model samples a chunk from dataset
+    frames (history at a fixed ``delta``). The expert's chunks for the three possible final slots
+    at the same (swaps, offset) are the references (their mean over the episodes that end there);
+    the prediction counts as the slot whose reference is nearest (normalized actions, L2). A model
+    that remembers the cue scores ~100 % after the release, one that does not ~33 %."""
+    import numpy as np
+    import torch
+
+    from streampi import checkpoint as ckpt
+
+    model, stats = ckpt.load(checkpoint)
+    model.eval()
+    builder, idx, meta = _decision_batch(model, stats, dataset, frames, episodes, offsets, delta)
+    keys = [(m["swaps"], m["offset"]) for m in meta]
+    slot = np.array([m["final_slot"] for m in meta])
+    hits: dict[tuple, list[bool]] = {}
+    with torch.no_grad():
+        for r in range(reps):
+            batch = builder.build(idx, np.random.default_rng([seed, r]))
+            g = torch.Generator().manual_seed(seed * 1000 + r)
+            pred = model.sample_actions(batch["images"], batch["image_valid"], batch["tokens"], batch["token_valid"],
+                                        batch["unit_valid"], generator=g).numpy()
+            for key, h in nearest_reference_hits(pred, batch["actions"].numpy(), keys, slot).items():
+                hits.setdefault(key, []).extend(h)
+    by_key = {f"swaps={k[0]} offset={k[1]:+d}": float(np.mean(v)) for k, v in sorted(hits.items())}
+    after = [h for k, v in hits.items() if k[1] >= 0 for h in v]
+    return {"checkpoint": checkpoint, "frames": frames, "delta": delta, "reps": reps, "episodes": len(episodes),
+            "accuracy_after_release": float(np.mean(after)) if after else None, "by_swaps_offset": by_key}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -145,7 +208,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dataset", required=True)
     p.add_argument("--frames", type=int, required=True)
     p.add_argument("--last-episodes", type=int, default=10, help="the held-out episodes (train.py --val-episodes)")
+    a = sub.add_parser("decision-accuracy", help="shell game: which cup the sampled chunk goes for, after the release")
+    a.add_argument("--checkpoint", required=True)
+    a.add_argument("--dataset", required=True)
+    a.add_argument("--frames", type=int, required=True)
+    a.add_argument("--episodes", default="all", help="'all' or a range a:b of episode indices")
+    a.add_argument("--delta", type=int, default=5)
     args = ap.parse_args(argv)
+    if args.cmd == "decision-accuracy":
+        from streampi.data.lerobot import LeRobotDataset
+
+        n = LeRobotDataset(args.dataset).num_episodes
+        lo, hi = (0, n) if args.episodes == "all" else map(int, args.episodes.split(":"))
+        print(json.dumps(decision_accuracy(args.checkpoint, args.dataset, args.frames, list(range(lo, hi)), delta=args.delta), indent=1))
+        return 0
     if args.cmd == "decision-loss":
         from streampi.data.lerobot import LeRobotDataset
 

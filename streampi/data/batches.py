@@ -14,6 +14,7 @@ import torch
 from streampi.data.framecache import FrameCache
 from streampi.data.lerobot import LeRobotDataset
 from streampi.data.sampler import SampleIndices
+from streampi.model.normalize import with_min_range
 from streampi.types import CAMERAS
 
 _OPS = {"<=": operator.le, ">=": operator.ge, "==": operator.eq, "!=": operator.ne, "<": operator.lt, ">": operator.gt}
@@ -49,11 +50,12 @@ def images_to_model(images: np.ndarray, size: int) -> torch.Tensor:
 
 
 def norm_stats_from_dataset(ds: LeRobotDataset) -> dict:
-    """The model's normalization stats (``streampi.model.normalize``) from the dataset's stats.json."""
+    """The model's normalization stats (``streampi.model.normalize``) from the dataset's stats.json,
+    with every quantile range at least ``normalize.MIN_RANGE`` wide."""
     pick = ("q01", "q99", "mean", "std")
     return {
-        "state": {k: ds.stats["observation.state"][k] for k in pick},
-        "actions": {k: ds.stats["action"][k] for k in pick},
+        "state": with_min_range({k: ds.stats["observation.state"][k] for k in pick}),
+        "actions": with_min_range({k: ds.stats["action"][k] for k in pick}),
     }
 
 

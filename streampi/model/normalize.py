@@ -12,6 +12,10 @@ import numpy as np
 
 EPS = 1e-6
 KEYS = ("state", "actions")
+# A dimension the data barely moves (a joint held still, IK round-off of 1e-4 rad) must not be
+# stretched to [-1, 1]: its noise would become full-scale targets and state tokens. Training stats
+# get a quantile range of at least this much (rad for joints, m for the gripper), centred on the data.
+MIN_RANGE = 1e-2
 
 
 def compute_stats(x: np.ndarray) -> dict[str, list[float]]:
@@ -25,6 +29,13 @@ def compute_stats(x: np.ndarray) -> dict[str, list[float]]:
         "mean": x.mean(0).tolist(),
         "std": x.std(0).tolist(),
     }
+
+
+def with_min_range(stats: dict[str, list[float]], min_range: float = MIN_RANGE) -> dict[str, list[float]]:
+    """Stats whose [q01, q99] is widened, symmetrically, to at least ``min_range`` per dimension."""
+    q01, q99 = np.asarray(stats["q01"], np.float64), np.asarray(stats["q99"], np.float64)
+    mid, half = (q01 + q99) / 2, np.maximum((q99 - q01) / 2, min_range / 2)
+    return {**stats, "q01": (mid - half).tolist(), "q99": (mid + half).tolist()}
 
 
 def normalize(x: np.ndarray, stats: dict[str, list[float]]) -> np.ndarray:

@@ -1,0 +1,15 @@
+"""Training stats never stretch a dimension the demonstrations barely move to [-1, 1]."""
+import numpy as np
+
+from streampi.model.normalize import MIN_RANGE, compute_stats, normalize, with_min_range
+
+
+def test_still_joint_is_not_stretched_and_moving_joint_is_untouched():
+    rng = np.random.default_rng(0)
+    x = np.stack([rng.uniform(-1.0, 1.0, 5000), 1e-4 * rng.standard_normal(5000)], axis=1)  # a moving and a still joint
+    raw, widened = compute_stats(x), with_min_range(compute_stats(x))
+    assert np.abs(normalize(x, raw)[:, 1]).max() > 0.9  # raw quantiles blow IK round-off up to full scale
+    assert np.abs(normalize(x, widened)[:, 1]).max() < 0.1  # widened: it stays near the middle
+    assert widened["q01"][0] == raw["q01"][0] and widened["q99"][0] == raw["q99"][0]
+    assert np.isclose(widened["q99"][1] - widened["q01"][1], MIN_RANGE)
+    assert np.isclose((widened["q99"][1] + widened["q01"][1]) / 2, (raw["q99"][1] + raw["q01"][1]) / 2)
