@@ -48,3 +48,19 @@ def test_loss_on_trimmed_prompts_equals_the_loss_on_padded_prompts(monkeypatch):
     monkeypatch.setattr(model_module, "trim_prompt_padding", lambda t, v: (t, v))
     padded = model.loss(batch)
     assert abs(float(trimmed) - float(padded)) < 1e-6, (float(trimmed), float(padded))
+
+
+def test_block_mask_skips_building_only_when_everything_is_visible():
+    from streampi.model.masks import attention_mask, block_mask
+
+    g = torch.Generator().manual_seed(2)
+    for _ in range(20):
+        q_block = torch.randint(0, 3, (2, 4), generator=g).sort(-1).values + 2
+        k_block = torch.randint(0, 5, (2, 6), generator=g).sort(-1).values
+        q_valid = torch.rand(2, 4, generator=g) > 0.1
+        k_valid = torch.rand(2, 6, generator=g) > 0.1
+        expect = additive_mask_or_none(attention_mask(q_block, k_block, q_valid, k_valid))
+        got = block_mask(q_block, k_block, q_valid, k_valid)
+        assert (got is None) == (expect is None) and (got is None or torch.equal(got, expect))
+    ones = torch.ones(1, 3, dtype=torch.bool)
+    assert block_mask(torch.full((1, 3), 5), torch.tensor([[1, 2, 5]]), ones, ones) is None

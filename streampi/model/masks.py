@@ -74,6 +74,14 @@ def additive_mask_or_none(mask: torch.Tensor, dtype: torch.dtype = torch.float32
     return None if bool(mask.all()) else additive_mask(mask, dtype)
 
 
+def block_mask(q_block: torch.Tensor, k_block: torch.Tensor, q_valid: torch.Tensor, k_valid: torch.Tensor,
+               dtype: torch.dtype = torch.float32) -> torch.Tensor | None:
+    """``additive_mask_or_none(attention_mask(...))`` without building the (B, Nq, Nk) mask when
+    the answer is None: every token valid and every key in a block no later than every query's."""
+    everything = bool(q_valid.all()) and bool(k_valid.all()) and bool((k_block.amax(-1) <= q_block.amin(-1)).all())
+    return None if everything else additive_mask(attention_mask(q_block, k_block, q_valid, k_valid), dtype)
+
+
 def position_ids(valid: torch.Tensor, start: torch.Tensor | int = 0) -> torch.Tensor:
     """(B, N) long: ``start + cumsum(valid) - 1``; invalid tokens repeat the last valid position.
 

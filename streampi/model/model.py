@@ -23,7 +23,7 @@ from .expert import MoTLayer, run_layers
 from .flow import euler, euler_times, flow_loss, noisy_actions, sample_time, time_embedding
 from .gemma import AdaRMSNorm, Modulations, RMSNorm, rope_tables
 from .kvcache import KVCache
-from .masks import action_mask, additive_mask, additive_mask_or_none, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
+from .masks import action_mask, additive_mask, block_mask, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
 from .vision import VisionTower
 
 
@@ -139,9 +139,9 @@ class StreamPI(nn.Module):
         cache.block[:, rows] = block
         cache.pos[:, rows] = pos
         n = cache.used_rows  # slots not in use hold no unit: their (masked) rows are not read
-        mask = attention_mask(block, cache.block[:, :n], valid, cache.valid[:, :n])
+        mask = block_mask(block, cache.block[:, :n], valid, cache.valid[:, :n], cache.k.dtype)
         run_layers(self.layers, units.reshape(B, k * U, -1), None, None, cache.rope(pos), None,
-                   additive_mask_or_none(mask, cache.k.dtype), cache=cache, pre_rows=rows, num_keys=n)
+                   mask, cache=cache, pre_rows=rows, num_keys=n)
 
     @torch.inference_mode()
     def denoise(self, cache: KVCache, noise: torch.Tensor, num_steps: int | None = None) -> torch.Tensor:
@@ -154,7 +154,9 @@ class StreamPI(nn.Module):
         c = self.config
         H = c.action_horizon
         n = cache.used_rows
-        mask = additive_mask_or_none(action_mask(cache.block[:, :n], cache.valid[:, :n], H), cache.k.dtype)  # (B, H, n+H) or None
+        # the actions see every valid cached row and each other: no mask unless a row is invalid
+        valid = cache.valid[:, :n]
+        mask = None if bool(valid.all()) else additive_mask(action_mask(cache.block[:, :n], valid, H), cache.k.dtype)
         suf_pos = cache.valid.sum(-1, keepdim=True) + torch.arange(H, device=noise.device)
         rope_suf = cache.rope(suf_pos)
         num_steps = num_steps or c.num_denoise_steps
