@@ -5,7 +5,7 @@ import streampi.model.model as model_module
 from model_testlib import micro_config, random_model
 from streampi.model.batch import random_batch, trim_prompt_padding
 from streampi.model.gemma import attention
-from streampi.model.masks import additive_mask, additive_mask_or_none
+from streampi.model.masks import additive_mask, attention_mask, block_mask
 
 torch.set_num_threads(1)
 
@@ -16,13 +16,6 @@ def test_unmasked_folded_mqa_attention_equals_the_masked_gqa_path():
         q, k, v = torch.randn(2, 5, 4, 8, generator=g), torch.randn(2, 9, hkv, 8, generator=g), torch.randn(2, 9, hkv, 8, generator=g)
         zeros = torch.zeros(2, 5, 9)
         assert torch.allclose(attention(q, k, v, None), attention(q, k, v, zeros), atol=1e-6)
-
-
-def test_additive_mask_or_none_is_none_only_when_everything_is_allowed():
-    full = torch.ones(1, 3, 4, dtype=torch.bool)
-    assert additive_mask_or_none(full) is None
-    full[0, 1, 2] = False
-    assert torch.equal(additive_mask_or_none(full), additive_mask(full))
 
 
 def test_trim_prompt_padding_keeps_every_used_column():
@@ -50,17 +43,15 @@ def test_loss_on_trimmed_prompts_equals_the_loss_on_padded_prompts(monkeypatch):
     assert abs(float(trimmed) - float(padded)) < 1e-6, (float(trimmed), float(padded))
 
 
-def test_block_mask_skips_building_only_when_everything_is_visible():
-    from streampi.model.masks import attention_mask, block_mask
-
+def test_block_mask_is_none_exactly_when_every_key_is_visible():
     g = torch.Generator().manual_seed(2)
     for _ in range(20):
         q_block = torch.randint(0, 3, (2, 4), generator=g).sort(-1).values + 2
         k_block = torch.randint(0, 5, (2, 6), generator=g).sort(-1).values
         q_valid = torch.rand(2, 4, generator=g) > 0.1
         k_valid = torch.rand(2, 6, generator=g) > 0.1
-        expect = additive_mask_or_none(attention_mask(q_block, k_block, q_valid, k_valid))
+        mask = attention_mask(q_block, k_block, q_valid, k_valid)
         got = block_mask(q_block, k_block, q_valid, k_valid)
-        assert (got is None) == (expect is None) and (got is None or torch.equal(got, expect))
+        assert (got is None) == bool(mask.all()) and (got is None or torch.equal(got, additive_mask(mask)))
     ones = torch.ones(1, 3, dtype=torch.bool)
     assert block_mask(torch.full((1, 3), 5), torch.tensor([[1, 2, 5]]), ones, ones) is None

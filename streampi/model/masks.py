@@ -19,8 +19,8 @@ advance RoPE and the first visible unit starts at 0; action tokens continue afte
 same constant to every position (the sliding cache's re-basing) changes nothing.
 
 The bool mask of ``attention_mask`` is the source of truth; ``additive_mask`` turns it into the
-float form the attention op consumes (``additive_mask_or_none``: no mask at all where every key
-is visible). Callers convert once per pass (training forward, one
+float form the attention op consumes (``block_mask``: no mask at all where every key is
+visible). Callers convert once per pass (training forward, one
 ``encode_units``, one whole ``denoise``) and hand the same tensor to every layer and step.
 """
 from __future__ import annotations
@@ -67,17 +67,13 @@ def additive_mask(mask: torch.Tensor, dtype: torch.dtype = torch.float32) -> tor
     return torch.zeros(mask.shape, dtype=dtype, device=mask.device).masked_fill_(~allowed, float("-inf"))
 
 
-def additive_mask_or_none(mask: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor | None:
-    """``additive_mask``, or None when every query may attend every key (a streamed unit, or the
-    denoising actions, over a cache of valid tokens): the attention op then runs unmasked, which
-    is its fast path, and gives the same result (an all-zero additive mask changes nothing)."""
-    return None if bool(mask.all()) else additive_mask(mask, dtype)
-
-
 def block_mask(q_block: torch.Tensor, k_block: torch.Tensor, q_valid: torch.Tensor, k_valid: torch.Tensor,
                dtype: torch.dtype = torch.float32) -> torch.Tensor | None:
-    """``additive_mask_or_none(attention_mask(...))`` without building the (B, Nq, Nk) mask when
-    the answer is None: every token valid and every key in a block no later than every query's."""
+    """``additive_mask(attention_mask(...))``, or None when every query may attend every key (a
+    streamed unit over a cache of valid tokens): every token valid and every key's block no later
+    than every query's. Decided from the (B, N) vectors, so the (B, Nq, Nk) mask is built only when
+    it is needed; with None the attention op runs unmasked, its fast path, and gives the same result
+    (an all-zero additive mask changes nothing)."""
     everything = bool(q_valid.all()) and bool(k_valid.all()) and bool((k_block.amax(-1) <= q_block.amin(-1)).all())
     return None if everything else additive_mask(attention_mask(q_block, k_block, q_valid, k_valid), dtype)
 

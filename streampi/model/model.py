@@ -23,7 +23,7 @@ from .expert import MoTLayer, run_layers
 from .flow import euler, euler_times, flow_loss, noisy_actions, sample_time, time_embedding
 from .gemma import AdaRMSNorm, Modulations, RMSNorm, rope_tables
 from .kvcache import KVCache
-from .masks import action_mask, additive_mask, block_mask, attention_mask, full_mask, position_ids, prefix_layout, unit_block_ids
+from .masks import action_mask, additive_mask, attention_mask, block_mask, full_mask, position_ids, prefix_layout, unit_block_ids
 from .vision import VisionTower
 
 
