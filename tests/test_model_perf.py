@@ -37,9 +37,10 @@ def test_loss_on_trimmed_prompts_equals_the_loss_on_padded_prompts(monkeypatch):
     batch["token_valid"][..., cfg.max_prompt_len // 2 + 1:] = False  # every prompt at most half the slots
     batch["noise"] = torch.randn(3, cfg.action_horizon, cfg.action_dim, generator=g)
     batch["time"] = torch.rand(3, generator=g)
-    trimmed = model.loss(batch)
-    monkeypatch.setattr(model_module, "trim_prompt_padding", lambda t, v: (t, v))
-    padded = model.loss(batch)
+    with torch.no_grad():
+        trimmed = model.loss(batch)
+        monkeypatch.setattr(model_module, "trim_prompt_padding", lambda t, v: (t, v))
+        padded = model.loss(batch)
     assert abs(float(trimmed) - float(padded)) < 1e-6, (float(trimmed), float(padded))
 
 
