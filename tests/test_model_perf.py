@@ -56,3 +56,28 @@ def test_block_mask_is_none_exactly_when_every_key_is_visible():
         assert (got is None) == bool(mask.all()) and (got is None or torch.equal(got, additive_mask(mask)))
     ones = torch.ones(1, 3, dtype=torch.bool)
     assert block_mask(torch.full((1, 3), 5), torch.tensor([[1, 2, 5]]), ones, ones) is None
+
+
+def test_shipped_checkpoint_gives_the_same_chunks_packed_and_padded():
+    """The shipped checkpoint (trained with padded prompts) through the packed runtime: same chunks."""
+    from pathlib import Path
+
+    import numpy as np
+    import pytest
+
+    from model_testlib import ObsStream
+    from streampi.policy import StreamPolicy
+
+    path = Path(__file__).resolve().parents[1] / "checkpoints" / "shell_game"
+    if not (path / "model.safetensors").is_file():
+        pytest.skip("no shipped checkpoint")
+    for cache in ("tumbling", "sliding"):
+        packed = StreamPolicy.from_checkpoint(path, frames=3, cache=cache)
+        padded = StreamPolicy.from_checkpoint(path, frames=3, cache=cache, pack_prompt=False)
+        assert packed._cache.unit_len == padded._cache.unit_len  # before the first step: padded size
+        obs = ObsStream(packed.config.vision.image_size, seed=3)
+        for _ in range(5):
+            o, noise = obs(), obs.noise(packed.config)
+            a, b = packed.step(o, noise), padded.step(o, noise)
+            assert np.abs(a.actions - b.actions).max() < 1e-5
+        assert packed._cache.unit_len < padded._cache.unit_len
