@@ -1,43 +1,44 @@
 #!/usr/bin/env bash
-# Shell game: single-frame (T=1) baseline vs StreamPI T=5, the paper's protocol in miniature.
-#  stage 1: train a single-frame model (T=1) from scratch: 400 steps;
-#  stage 2: from that checkpoint, fine-tune (a) as StreamPI with T=5 units and (b) as T=1 for the
-#           same number of steps, same batch, same seed: the two cells differ only in T.
-# Runs on the CPU (1 torch thread per run; the 2 cores were shared with other jobs at load 10-30).
-# Usage: scripts/exp_shell_game.sh [run_dir] [seed]  (default /work/runs 0); then scripts/exp_shell_game_eval.sh
-# Seed 0 writes sg_t1, sg_ft_t5, sg_ft_t1; seed s > 0 writes the same names with suffix _s<s>.
+# Shell game main table: single-frame baseline (T=1) vs StreamPI (T=3, T=5), same data, same budget.
+# Run 3 protocol (the runs 1-2 protocol is in git history, commit 8a59fb2 and before):
+#  0) 120 expert demos, 0-1 swaps ("easy"), touch level, front camera, recording seeds 0..119;
+#  1) a single-frame model (T=1) from scratch: the motor part (600 steps);
+#  2a) curriculum stage A, from (1), per T: 0-swap episodes only, targets drawn 10x as often in frames
+#      0-14 (cue in view, then the first frames after the release: the robot state still says nothing);
+#  2b) stage B, from (2a), per T: all 0-1 swap episodes, frames 0-21 drawn 10x as often.
+#  Stages 2a/2b draw the flow-matching time from Beta(20, 1) / Beta(4, 1) instead of pi0.5's Beta(1.5, 1)
+#  (see docs/results/shell_game_main.md: only near pure noise does the loss depend on the cue).
+# CPU only, 1 torch thread per run, the T runs in parallel. Usage: scripts/exp_shell_game.sh [run_dir] [seed] [T...]
 set -euo pipefail
-RUNS=${1:-/work/runs}
+RUNS=${1:-/work/runs3}
 SEED=${2:-0}
+shift $(( $# > 2 ? 2 : $# )) || true
+TS=${*:-1 3 5}
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
-DS=$RUNS/sg_easy_touch
+DS=$RUNS/sg_ds
 PY=${PY:-.venv/bin/python}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
-# A model smaller than the tiny preset (0.7 M parameters, front camera only, 9 tokens per view).
-MODEL="num_views=1,max_prompt_len=56,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=2,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
-BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --threads 1 --overrides $MODEL --no-progress"
+# 0.75 M parameters: front camera only, patch 8 pooled 4x4 to 9 tokens per view, 56 prompt slots.
+MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
+BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --threads 1 --overrides $MODEL --no-progress --batch-size 32"
+ALPHA_A=${ALPHA_A:-20}  # stage 2a: t ~ Beta(20, 1), 88 % of draws above 0.9 (near pure noise)
+ALPHA_B=${ALPHA_B:-4}   # stage 2b: Beta(4, 1), 34 % above 0.9; pi0.5's Beta(1.5, 1) has 15 %
+EXTRA=${EXTRA:-}        # e.g. "--intra-unit causal" or "--interval fixed --delta 1" for the ablations
+TAG=${TAG:-}
 
-# 0) 160 expert demos: 0-1 swaps ("easy": the curriculum's first stage), touch level, recording seeds 0..159
-[ -f "$DS/meta/info.json" ] || $PY -m streampi.cli record --task shell_game --episodes 160 --out "$DS" --workers 2 \
+[ -f "$DS/meta/info.json" ] || $PY -m streampi.cli record --task shell_game --episodes 120 --out "$DS" --workers 2 \
     --option swaps=easy --option level=touch --instruction "find the ball"
 
-# 1) single-frame model from scratch
-[ -f "$RUNS/sg_t1$SFX/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --frames 1 --steps 400 --batch-size 24 \
-    --lr 7e-4 --warmup 30 --val-every 100 --save-every 100 --out "$RUNS/sg_t1$SFX" > "$RUNS/sg_t1$SFX.log" 2>&1
+[ -f "$RUNS/s1_t1$SFX/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --frames 1 --steps 600 --lr 7e-4 \
+    --warmup 30 --val-every 200 --save-every 200 --focus 10:60:4 --out "$RUNS/s1_t1$SFX" > "$RUNS/s1_t1$SFX.log" 2>&1
 
-# 2) fine-tune from it: T=5 (StreamPI) and T=1 (baseline), side by side
-FT_STEPS=${FT_STEPS:-150}
-TAG=$([ "$FT_STEPS" = 150 ] && echo ft || echo "ft$FT_STEPS")  # sg_ft_t5 (150 steps), sg_ft600_t5, ...
-FT="$BASE --init $RUNS/sg_t1$SFX/final --steps $FT_STEPS --batch-size 16 --lr 3e-4 --warmup 10 --val-every 50 --save-every 100"
-$PY -m streampi.cli train $FT --frames 5 --out "$RUNS/sg_${TAG}_t5$SFX" > "$RUNS/sg_${TAG}_t5$SFX.log" 2>&1 &
-$PY -m streampi.cli train $FT --frames 1 --out "$RUNS/sg_${TAG}_t1$SFX" > "$RUNS/sg_${TAG}_t1$SFX.log" 2>&1 &
+for T in $TS; do
+  (
+    A="$RUNS/s2a${TAG}_t$T$SFX"; B="$RUNS/s2b${TAG}_t$T$SFX"
+    [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA --time-alpha $ALPHA_A --frames $T --init "$RUNS/s1_t1$SFX/final" \
+        --steps 300 --lr 1e-3 --warmup 20 --val-every 150 --save-every 100 --where "swaps==0" --focus 0:15:10 --out "$A" > "$A.log" 2>&1
+    [ -f "$B/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA --time-alpha $ALPHA_B --frames $T --init "$A/final" \
+        --steps 500 --lr 3e-4 --warmup 20 --val-every 250 --save-every 100 --focus 0:22:10 --out "$B" > "$B.log" 2>&1
+  ) &
+done
 wait
-
-# 3) optional (FOCUS=1): continue both 600-step fine-tunes for 250 steps with the decision frames
-#    (frame 10..35: the game master lets go at frame 12 / 19) drawn 8x as often
-if [ "${FOCUS:-0}" = 1 ]; then
-  FC="$BASE --steps 250 --batch-size 16 --lr 2e-4 --warmup 10 --val-every 50 --save-every 100 --focus 10:36:8"
-  $PY -m streampi.cli train $FC --frames 5 --init "$RUNS/sg_ft600_t5$SFX/final" --out "$RUNS/sg_focus_t5$SFX" > "$RUNS/sg_focus_t5$SFX.log" 2>&1 &
-  $PY -m streampi.cli train $FC --frames 1 --init "$RUNS/sg_ft600_t1$SFX/final" --out "$RUNS/sg_focus_t1$SFX" > "$RUNS/sg_focus_t1$SFX.log" 2>&1 &
-  wait
-fi

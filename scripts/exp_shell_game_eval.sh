@@ -1,27 +1,33 @@
 #!/usr/bin/env bash
-# Evaluate the shell-game checkpoints of scripts/exp_shell_game.sh and collect the results.
-# Evaluation seeds 100000.. (recording used 0..159); 50 episodes per cell; touch level, 0-1 swaps.
+# Evaluate the shell-game checkpoints of scripts/exp_shell_game.sh (stage 2b) in the simulator.
+# Evaluation seeds 100000.. (recording used 0..119); touch level, 0-1 swaps; the policy runs every
+# 5 frames, the ChunkExecutor at 200 Hz in between.
 # Usage: scripts/exp_shell_game_eval.sh [run_dir] [episodes] [workers] [cells...]
-#   cells: t1 (T=1 model), t5s (T=5 sliding), t5t (T=5 tumbling), t5x1 / t5x3 (T=5 model at T=1 / 3),
-#          t5j (T=5 sliding, interval jitter U{3..7}); default: t1 t5s t5t
+#   cells: t1 (T=1 model at T=1), t3 (T=3 model, sliding), t5s / t5t (T=5 model, sliding / tumbling cache),
+#          t5x1 / t5x3 (T=5 model run at T=1 / 3: cross-stream), t5j (T=5 sliding, interval jitter U{3..7});
+#          a cell name may carry a run tag after a colon (t5s:_causal evaluates s2b_causal_t5)
 set -euo pipefail
-RUNS=${1:-/work/runs}
+RUNS=${1:-/work/runs3}
 N=${2:-50}
 W=${3:-2}
 shift $(( $# > 3 ? 3 : $# )) || true
-CELLS=${*:-t1 t5s t5t}
+CELLS=${*:-t1 t3 t5s t5t t5x1 t5x3}
 PY=${PY:-.venv/bin/python}
-CK=${CK:-ft}  # which fine-tuned pair: ft (150 steps) or ft600 (600 steps), see exp_shell_game.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 OPTS="--task shell_game --episodes $N --workers $W --option level=touch --option swaps=easy --no-progress"
-for cell in $CELLS; do
+mkdir -p "$RUNS/eval"
+for spec in $CELLS; do
+  cell=${spec%%:*}; tag=$([ "$spec" = "$cell" ] && echo "" || echo "${spec#*:}")
+  ck() { echo "$RUNS/s2b${tag}_t$1/final"; }
   case $cell in
-    t1)   $PY -m streampi.cli eval --checkpoint "$RUNS/sg_${CK}_t1/final" $OPTS --frames 1 --cache tumbling --out "$RUNS/eval/${CK}_t1_T1" ;;
-    t5s)  $PY -m streampi.cli eval --checkpoint "$RUNS/sg_${CK}_t5/final" $OPTS --frames 5 --cache sliding --out "$RUNS/eval/${CK}_t5_T5_sliding" ;;
-    t5t)  $PY -m streampi.cli eval --checkpoint "$RUNS/sg_${CK}_t5/final" $OPTS --frames 5 --cache tumbling --out "$RUNS/eval/${CK}_t5_T5_tumbling" ;;
-    t5x1) $PY -m streampi.cli eval --checkpoint "$RUNS/sg_${CK}_t5/final" $OPTS --frames 1 --cache tumbling --out "$RUNS/eval/${CK}_t5_T1" ;;
-    t5x3) $PY -m streampi.cli eval --checkpoint "$RUNS/sg_${CK}_t5/final" $OPTS --frames 3 --cache sliding --out "$RUNS/eval/${CK}_t5_T3_sliding" ;;
-    t5j)  $PY -m streampi.cli eval --checkpoint "$RUNS/sg_${CK}_t5/final" $OPTS --frames 5 --cache sliding --jitter --out "$RUNS/eval/${CK}_t5_T5_sliding_jitter" ;;
+    t1)   args="--checkpoint $(ck 1) --frames 1 --cache tumbling" ;;
+    t3)   args="--checkpoint $(ck 3) --frames 3 --cache sliding" ;;
+    t5s)  args="--checkpoint $(ck 5) --frames 5 --cache sliding" ;;
+    t5t)  args="--checkpoint $(ck 5) --frames 5 --cache tumbling" ;;
+    t5x1) args="--checkpoint $(ck 5) --frames 1 --cache tumbling" ;;
+    t5x3) args="--checkpoint $(ck 5) --frames 3 --cache sliding" ;;
+    t5j)  args="--checkpoint $(ck 5) --frames 5 --cache sliding --jitter" ;;
     *) echo "unknown cell $cell" >&2; exit 2 ;;
   esac
+  $PY -m streampi.cli eval $args $OPTS --out "$RUNS/eval/${cell}${tag}"
 done

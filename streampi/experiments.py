@@ -159,7 +159,7 @@ def nearest_reference_hits(pred, target, keys: list, slot) -> dict:
     return out
 
 
-def decision_accuracy(checkpoint: str, dataset: str, frames: int, episodes: list[int], offsets=(-2, 1, 3, 6),
+def decision_accuracy(checkpoint: str, dataset: str, frames: int, episodes: list[int], offsets=(0, 1, 2, 3, 6),
                       delta: int = 5, reps: int = 3, seed: int = 0) -> dict:
     """Shell game memory probe without a simulator: which cup does the sampled action chunk go for?
 

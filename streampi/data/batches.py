@@ -62,8 +62,9 @@ def norm_stats_from_dataset(ds: LeRobotDataset) -> dict:
 class BatchBuilder:
     """Builds batches for one dataset and one model config."""
 
-    def __init__(self, ds: LeRobotDataset, cache: FrameCache, config, norm_stats: dict | None = None):
+    def __init__(self, ds: LeRobotDataset, cache: FrameCache, config, norm_stats: dict | None = None, time_alpha: float = 1.5):
         self.ds, self.cache, self.config = ds, cache, config
+        self.time_alpha = time_alpha  # flow-matching time ~ Beta(time_alpha, 1), see model.flow.sample_time
         self.cameras = CAMERAS[: config.num_views]
         missing = [c for c in self.cameras if c not in cache.cameras]
         if missing:
@@ -101,7 +102,7 @@ class BatchBuilder:
         n = idx.frames.shape[0]
         g = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
         noise = torch.randn(n, c.action_horizon, c.action_dim, generator=g)[rows]
-        time = sample_time(n, g)[rows]
+        time = sample_time(n, g, alpha=self.time_alpha)[rows]
         frames = idx.frames[rows]  # (B, T)
         imgs = self.cache.gather(frames, self.cameras)  # (B, T, V, H, W, 3) uint8
         f = torch.from_numpy(frames)

@@ -11,10 +11,13 @@ from collections.abc import Callable
 import torch
 
 
-def sample_time(batch: int, generator: torch.Generator | None = None, device=None) -> torch.Tensor:
-    """t ~ Beta(1.5, 1) * 0.999 + 0.001. Beta(a, 1) has CDF x^a, so U^(1/a) samples it exactly."""
+def sample_time(batch: int, generator: torch.Generator | None = None, device=None, alpha: float = 1.5) -> torch.Tensor:
+    """t ~ Beta(alpha, 1) * 0.999 + 0.001 (pi0.5: alpha = 1.5). Beta(a, 1) has CDF x^a, so U^(1/a)
+    samples it exactly. A larger alpha puts more of the loss near t = 1 (pure noise), the only
+    times at which the model cannot read which mode (e.g. which cup) from the noisy actions
+    themselves and must take it from the observation."""
     u = torch.rand(batch, generator=generator, device=device)
-    return u.pow(1.0 / 1.5) * 0.999 + 0.001
+    return u.pow(1.0 / alpha) * 0.999 + 0.001
 
 
 def noisy_actions(actions: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,4 +1,4 @@
-"""Training stats never stretch a dimension the demonstrations barely move to [-1, 1]."""
+"""Training draws: stats that never stretch a still joint to [-1, 1], and the flow-matching time."""
 import numpy as np
 
 from streampi.model.normalize import MIN_RANGE, compute_stats, normalize, with_min_range
@@ -13,3 +13,14 @@ def test_still_joint_is_not_stretched_and_moving_joint_is_untouched():
     assert widened["q01"][0] == raw["q01"][0] and widened["q99"][0] == raw["q99"][0]
     assert np.isclose(widened["q99"][1] - widened["q01"][1], MIN_RANGE)
     assert np.isclose((widened["q99"][1] + widened["q01"][1]) / 2, (raw["q99"][1] + raw["q01"][1]) / 2)
+
+
+def test_time_alpha_moves_the_flow_time_towards_pure_noise():
+    import torch
+
+    from streampi.model.flow import sample_time
+
+    g = torch.Generator().manual_seed(0)
+    default, high = sample_time(20000, g), sample_time(20000, g, alpha=20.0)
+    assert abs(float(default.mean()) - (1.5 / 2.5 * 0.999 + 0.001)) < 0.01  # Beta(1.5, 1): pi0.5's draw
+    assert float((high > 0.9).float().mean()) > 0.85 and float(high.max()) <= 1.0
