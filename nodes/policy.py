@@ -79,8 +79,27 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--instruction", default="", help="instruction until one arrives on the key")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave torch's default)")
+    p.add_argument("--cpu", type=int, default=-1,
+                   help="keep the stepping thread on this CPU (-1: let the OS move it); see pin_thread")
     p.add_argument("--seed", type=int, default=0)
     return p.parse_args(argv)
+
+
+def pin_thread(cpu: int, log) -> bool:
+    """Keep the calling thread on one CPU (Linux). A step streams the model's weights and KV cache
+    through the core's caches; when the OS moves the thread to the other core after each idle
+    wait, a step can start cold (bench e2e, delta 3, a quiet minute: step p50 65 ms unpinned, 49 ms
+    pinned) -- but a pinned thread cannot flee another busy process on its core, so this is for a
+    machine whose cores the stack owns. Zenoh's threads stay unpinned. False (and a warning) where
+    the OS refuses."""
+    if cpu < 0:
+        return False
+    try:
+        os.sched_setaffinity(0, {cpu})  # 0 = the calling thread
+        return True
+    except (AttributeError, OSError, ValueError) as e:
+        log.warning("cannot pin the policy thread to CPU %d: %s", cpu, e)
+        return False
 
 
 class Runner:
@@ -315,6 +334,7 @@ class PolicyNode:
         return True
 
     def run(self) -> None:
+        pin_thread(self.args.cpu, self.node.log)
         last_cache = 0.0
         while self.node.running:
             if self._wake.wait(0.25):

@@ -172,3 +172,25 @@ def test_a_refused_observation_is_reported_not_fatal(setup):
     _frame(pn, 0)
     assert not pn.step_once() and not pn.step_once()
     assert node.counters()["step_errors"] == 2 and pn.node.state.startswith("error: prompt too long")
+
+
+def test_pin_thread_keeps_the_calling_thread_on_one_cpu():
+    import os
+    import threading
+
+    from nodes.policy import pin_thread
+
+    log = __import__("logging").getLogger("test")
+    assert not pin_thread(-1, log)
+    cpu = min(os.sched_getaffinity(0))
+    seen = {}
+
+    def worker():
+        seen["pinned"] = pin_thread(cpu, log)
+        seen["mask"] = os.sched_getaffinity(0)
+
+    t = threading.Thread(target=worker)
+    t.start()
+    t.join()
+    assert seen == {"pinned": True, "mask": {cpu}}
+    assert _args("--cpu", "1").cpu == 1 and _args().cpu == -1

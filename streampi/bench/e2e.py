@@ -53,7 +53,8 @@ env = {{ OMP_NUM_THREADS = "1" }}
 [[node]]
 name = "policy"
 args = ["--policy", "{policy}", "--frames", "{frames}", "--cache", "{cache}", "--mode", "{mode}",
-        "--delta", "{delta}", "--threads", "{threads}", "--wake", "{wake}", "--clock-camera", "{clock_camera}"]
+        "--delta", "{delta}", "--threads", "{threads}", "--cpu", "{policy_cpu}", "--wake", "{wake}",
+        "--clock-camera", "{clock_camera}"]
 restart = "no"
 env = {{ OMP_NUM_THREADS = "{threads}" }}
 [[node]]
@@ -159,7 +160,7 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
 
     toml = STACK.format(robot=args.robot, task=args.task, image_size=args.image_size, fps=args.fps, policy=policy,
                         frames=args.frames, cache=args.cache, mode=args.mode, delta=delta, threads=args.threads,
-                        wake=args.wake, clock_camera=args.clock_camera, hz=args.hz,
+                        policy_cpu=args.policy_cpu, wake=args.wake, clock_camera=args.clock_camera, hz=args.hz,
                         executor_extra=', "--no-collisions"' if args.no_collisions else "")
     with LaunchedStack(toml, workdir, name=f"e2e_delta{delta}") as stack, \
             Probe(args.robot, stack.endpoint, keep=1_000_000) as probe:
@@ -199,6 +200,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--cache", choices=("tumbling", "sliding"), default="tumbling")
     p.add_argument("--mode", choices=("stream", "recompute"), default="stream")
     p.add_argument("--threads", type=int, default=1, help="torch threads of the policy node")
+    p.add_argument("--policy-cpu", type=int, default=-1,
+                   help="pin the policy node's stepping thread to this CPU (its --cpu; -1: not pinned, as launch/sim.toml)")
     p.add_argument("--task", default="shell_game")
     p.add_argument("--image-size", type=int, default=96)
     p.add_argument("--fps", type=float, default=CONTROL_HZ)
@@ -257,7 +260,7 @@ def main(argv: list[str]) -> int:
     payload = {
         "checkpoint": args.checkpoint or f"random {args.preset} (temporary)", "preset": args.preset,
         "preset_overrides": overrides,
-        "frames": args.frames, "cache": args.cache, "mode": args.mode, "policy_threads": args.threads,
+        "frames": args.frames, "cache": args.cache, "mode": args.mode, "policy_threads": args.threads, "policy_cpu": args.policy_cpu,
         "task": args.task, "image_size": args.image_size, "fps": args.fps, "executor_hz": args.hz,
         "executor_collision_check": not args.no_collisions, "wake": args.wake, "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
         "loadavg_start": load_start, "loadavg_end": loadavg(), "wall_s": time.monotonic() - t_start,
