@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # Shell game main table: single-frame baseline (T=1) vs StreamPI (T=3, T=5), same data, same budget.
-# Run 3 protocol (the runs 1-2 protocol is in git history, commit 8a59fb2 and before):
+# Run 3 protocol (runs 1-2: git history up to commit 8a59fb2). Every T gets the same stages, data and steps:
 #  0) 120 expert demos, 0-1 swaps ("easy"), touch level, front camera, recording seeds 0..119;
-#  1) a single-frame model (T=1) from scratch: the motor part (600 steps);
-#  2a) curriculum stage A, from (1), per T: 0-swap episodes only, targets drawn 60x as often in frames
-#      9-14 (cue in view, then the first frames after the release: the robot state still says nothing);
-#  2a2) stage A continued from (2a) for 400 more steps (lr 1e-3 -> 5e-4);
-#  2b) stage B, from (2a2), per T: all 0-1 swap episodes, frames 9-21 drawn 30x as often.
-#  Stages 2a/2b draw the flow-matching time from Beta(20, 1) / Beta(4, 1) instead of pi0.5's Beta(1.5, 1)
-#  (see docs/results/shell_game_main.md: only near pure noise does the loss depend on the cue).
+#  1) a single-frame model (T=1) from scratch: the motor part (600 steps, shared by all T);
+#  2a) from (1): 0-swap episodes only, targets drawn 60x as often in frames 9-14 (cue in view as the
+#      cups come down, then the release: the robot state still says nothing), random intervals and
+#      temporal masking as in the paper, 300 steps; 2a2) 400 more steps of the same;
+#  2ax) 400 steps with a fixed interval 5 and no masking; 2ad) 250 steps on frames 9-14 only, batch 64;
+#  2am) 200 steps on all frames of the 0-swap episodes again (2ad forgot the reach), frames 9-14 20x.
+#  Stages 2a-2ad draw the flow-matching time from Beta(20, 1) (2am: Beta(4, 1)) instead of pi0.5's Beta(1.5, 1): only
+#  near pure noise does the loss depend on the cue (docs/results/shell_game_run3.md).
+#  2b) (optional) all 0-1 swap episodes; not run for the committed results.
 # CPU only, 1 torch thread per run, the T runs in parallel. Usage: scripts/exp_shell_game.sh [run_dir] [seed] [T...]
 set -euo pipefail
 RUNS=${1:-/work/runs3}
@@ -37,14 +39,33 @@ TAG=${TAG:-}
 
 for T in $TS; do
   (
-    A="$RUNS/s2a${TAG}_t$T$SFX"; B="$RUNS/s2b${TAG}_t$T$SFX"
-    [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA --time-alpha $ALPHA_A --frames $T --init "$RUNS/s1_t1$SFX/final" \
-        --steps 300 --lr 1e-3 --warmup 20 --val-every 150 --save-every 100 --where "swaps==0" --focus $FOCUS_A --out "$A" > "$A.log" 2>&1
-    # stage A continued (the memory gap opens suddenly after ~10 k samples of the decision frames)
-    [ -f "${A}2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA --time-alpha $ALPHA_A --frames $T --init "$A/final" \
-        --steps 400 --lr 1e-3 --warmup 10 --min-lr-ratio 0.5 --val-every 200 --save-every 100 --where "swaps==0" --focus $FOCUS_A --out "${A}2" > "${A}2.log" 2>&1
-    [ -f "$B/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA --time-alpha $ALPHA_B --frames $T --init "${A}2/final" \
+    A="$RUNS/s2a${TAG}_t$T$SFX"; AX="$RUNS/s2a${TAG}x_t$T$SFX"; AD="$RUNS/s2a${TAG}d_t$T$SFX"; B="$RUNS/s2b${TAG}_t$T$SFX"
+    ZERO="--where swaps==0 --time-alpha $ALPHA_A"
+    # 2a: random intervals + temporal masking (the paper's recipe), 0-swap episodes, cue/release frames oversampled
+    [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA $ZERO --frames $T --init "$RUNS/s1_t1$SFX/final" \
+        --steps 300 --lr 1e-3 --warmup 20 --val-every 150 --save-every 100 --focus $FOCUS_A --out "$A" > "$A.log" 2>&1
+    # 2a2: the same for 400 more steps
+    [ -f "${A}2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA $ZERO --frames $T --init "$A/final" \
+        --steps 400 --lr 1e-3 --warmup 10 --min-lr-ratio 0.5 --val-every 200 --save-every 100 --focus $FOCUS_A --out "${A}2" > "${A}2.log" 2>&1
+    # 2ax: fixed interval 5, no masking, 400 steps
+    [ -f "$AX/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA $ZERO --frames $T --init "${A}2/final" \
+        --steps 400 --lr 1e-3 --warmup 10 --min-lr-ratio 0.5 --val-every 200 --save-every 100 --focus $FOCUS_A \
+        --interval fixed --delta 5 --mask none --out "$AX" > "$AX.log" 2>&1
+    # 2ad: only the decision frames 9-14, batch 64, constant lr, 250 steps (here the memory gap opened)
+    [ -f "$AD/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA $ZERO --frames $T --init "$AX/final" \
+        --batch-size 64 --steps 250 --lr 1e-3 --warmup 5 --min-lr-ratio 1.0 --val-every 1000 --save-every 50 \
+        --focus 9:15:100000 --interval fixed --delta 5 --mask none --out "$AD" > "$AD.log" 2>&1
+    # 2am: motor recovery (2ad forgot the reach): all frames of the 0-swap episodes again, frames
+    #      9-14 still 20x as often, t ~ Beta(4, 1), 200 steps
+    AM="$RUNS/s2a${TAG}m_t$T$SFX"
+    [ -f "$AM/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA --where swaps==0 --time-alpha $ALPHA_B \
+        --frames $T --init "$AD/final" --steps 200 --lr 3e-4 --warmup 10 --val-every 100 --save-every 50 --focus 9:15:20 \
+        --interval fixed --delta 5 --mask none --out "$AM" > "$AM.log" 2>&1
+    # 2b (optional, STAGE_B=1; not run for the committed results): all 0-1 swap episodes
+    if [ "${STAGE_B:-0}" = 1 ] && [ ! -f "$B/final/model.safetensors" ]; then
+      $PY -m streampi.cli train $BASE $EXTRA --time-alpha $ALPHA_B --frames $T --init "$AM/final" \
         --steps 500 --lr 3e-4 --warmup 20 --val-every 250 --save-every 100 --focus $FOCUS_B --out "$B" > "$B.log" 2>&1
+    fi
   ) &
 done
 wait

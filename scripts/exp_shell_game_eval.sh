@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Evaluate the shell-game checkpoints of scripts/exp_shell_game.sh (stage 2b) in the simulator.
-# Evaluation seeds 100000.. (recording used 0..119); touch level, 0-1 swaps; the policy runs every
+# Evaluation seeds 100000.. (recording used 0..119); touch level, swap set $SWAPS; the policy runs every
 # 5 frames, the ChunkExecutor at 200 Hz in between.
 # Usage: scripts/exp_shell_game_eval.sh [run_dir] [episodes] [workers] [cells...]
 #   cells: t1 (T=1 model at T=1), t3 (T=3 model, sliding), t5s / t5t (T=5 model, sliding / tumbling cache),
@@ -13,12 +13,14 @@ W=${3:-2}
 shift $(( $# > 3 ? 3 : $# )) || true
 CELLS=${*:-t1 t3 t5s t5t t5x1 t5x3}
 PY=${PY:-.venv/bin/python}
+STAGE=${STAGE:-s2b}   # which checkpoints: $RUNS/${STAGE}<tag>_t<T>/final
+SWAPS=${SWAPS:-easy}  # evaluation swap set: none (no shuffle) or easy (0-1 swaps)
 export MUJOCO_GL=${MUJOCO_GL:-egl}
-OPTS="--task shell_game --episodes $N --workers $W --option level=touch --option swaps=easy --no-progress"
+OPTS="--task shell_game --episodes $N --workers $W --option level=touch --option swaps=$SWAPS --no-progress"
 mkdir -p "$RUNS/eval"
 for spec in $CELLS; do
   cell=${spec%%:*}; tag=$([ "$spec" = "$cell" ] && echo "" || echo "${spec#*:}")
-  ck() { echo "$RUNS/s2b${tag}_t$1/final"; }
+  ck() { echo "$RUNS/${STAGE}${tag}_t$1/final"; }
   case $cell in
     t1)   args="--checkpoint $(ck 1) --frames 1 --cache tumbling" ;;
     t3)   args="--checkpoint $(ck 3) --frames 3 --cache sliding" ;;
@@ -29,5 +31,5 @@ for spec in $CELLS; do
     t5j)  args="--checkpoint $(ck 5) --frames 5 --cache sliding --jitter" ;;
     *) echo "unknown cell $cell" >&2; exit 2 ;;
   esac
-  $PY -m streampi.cli eval $args $OPTS --out "$RUNS/eval/${cell}${tag}"
+  $PY -m streampi.cli eval $args $OPTS --out "$RUNS/eval/${STAGE}${tag}_${SWAPS}_${cell}"
 done

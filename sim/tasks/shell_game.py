@@ -28,7 +28,7 @@ f 12 to the release are pixel-identical for every ball position under the same p
 
 Levels: ``lift`` (default; success = the right cup is >= 5 cm up and no other cup is lifted) and
 ``touch`` (success = an arm touched the right cup and has touched no other one).
-Swap sets: ``paper`` (the 15 patterns, default), ``easy`` (0-1 swaps: 3 + 6 patterns, for a
+Swap sets: ``paper`` (the 15 patterns, default), ``none`` (no shuffle, like MIKASA-Robo's ShellGame), ``easy`` (0-1 swaps: 3 + 6 patterns, for a
 curriculum), ``all`` (0-2 swaps, 18 patterns).
 """
 from __future__ import annotations
@@ -58,7 +58,7 @@ COVERED_FRAME = CUE_FRAMES + LOWER_FRAMES
 PATTERNS_1 = ("L-M", "L-R", "M-L", "M-R", "R-M", "R-L")
 PATTERNS_2 = ("L-M-R", "L-M-L", "L-R-M", "M-L-M", "M-R-M", "M-L-R", "R-M-R", "R-L-M", "R-L-R")
 PATTERNS = PATTERNS_1 + PATTERNS_2  # the paper's 15
-SWAP_SETS = {"paper": PATTERNS, "easy": ("L", "M", "R") + PATTERNS_1, "all": ("L", "M", "R") + PATTERNS}
+SWAP_SETS = {"paper": PATTERNS, "none": ("L", "M", "R"), "easy": ("L", "M", "R") + PATTERNS_1, "all": ("L", "M", "R") + PATTERNS}
 
 
 def parse_pattern(p: str) -> tuple[int, list[tuple[int, int]]]:
