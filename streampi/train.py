@@ -62,6 +62,7 @@ class TrainConfig:
     resume: bool = False
     threads: int = 2
     intra_unit: str = "bidirectional"
+    augment: bool = False  # colour jitter + pixel noise on the training images (batches.color_jitter)
     time_alpha: float = 1.5  # flow-matching time ~ Beta(time_alpha, 1); pi0.5 uses 1.5, larger = more weight near pure noise
     overrides: str = ""  # extra preset overrides "key=value,key=value"
 
@@ -158,7 +159,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
 
     start_step = 0
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.95))
-    builder = BatchBuilder(ds, cache, model.config, time_alpha=cfg.time_alpha)
+    builder = BatchBuilder(ds, cache, model.config, time_alpha=cfg.time_alpha, augment=cfg.augment)
     norm_stats = builder.norm_stats
     if cfg.resume and (out / "last" / "train_state.pt").exists():
         from streampi import checkpoint

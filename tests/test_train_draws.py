@@ -24,3 +24,20 @@ def test_time_alpha_moves_the_flow_time_towards_pure_noise():
     default, high = sample_time(20000, g), sample_time(20000, g, alpha=20.0)
     assert abs(float(default.mean()) - (1.5 / 2.5 * 0.999 + 0.001)) < 0.01  # Beta(1.5, 1): pi0.5's draw
     assert float((high > 0.9).float().mean()) > 0.85 and float(high.max()) <= 1.0
+
+
+def test_color_jitter_is_one_draw_per_sample_and_stays_in_range():
+    import torch
+
+    from streampi.data.batches import color_jitter
+
+    x = torch.rand(6, 3, 2, 3, 16, 16) * 2 - 1  # (B, T, V, 3, S, S)
+    a = color_jitter(x, torch.Generator().manual_seed(0), 6, slice(None))
+    b = color_jitter(x, torch.Generator().manual_seed(0), 6, slice(None))
+    assert torch.equal(a, b) and a.shape == x.shape and float(a.abs().max()) <= 1.0
+    assert 0.01 < float((a - x).abs().mean()) < 0.3  # a real but mild change
+    # the colour change (without the pixel noise) is shared by every frame and view of a sample:
+    # a constant image stays constant across T and V up to the noise
+    flat = torch.zeros(2, 3, 2, 3, 4, 4)
+    j = color_jitter(flat, torch.Generator().manual_seed(1), 2, slice(None)).mean(dim=(-1, -2))  # (B, T, V, 3)
+    assert float((j - j[:, :1, :1]).abs().max()) < 0.05

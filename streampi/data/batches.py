@@ -59,12 +59,30 @@ def norm_stats_from_dataset(ds: LeRobotDataset) -> dict:
     }
 
 
+def color_jitter(images: torch.Tensor, g: torch.Generator, n: int, rows: slice) -> torch.Tensor:
+    """Per-sample brightness, contrast and per-channel gain jitter plus pixel noise on images
+    (B, T, V, 3, S, S) in [-1, 1]; the same draw for every frame and view of a sample (a camera's
+    colour does not flicker). Why: with a few deterministic demonstrations a model can key on the
+    exact colours of the decoded training video, which the live renders (or a camera) do not have.
+    The pixel noise is drawn per rank, so a DDP run with augmentation is not bit-equal to one process."""
+    shape = (n, 1, 1, 3, 1, 1)
+    gain = (1 + 0.08 * (2 * torch.rand(shape, generator=g) - 1))[rows]
+    bright = (0.10 * (2 * torch.rand((n, 1, 1, 1, 1, 1), generator=g) - 1))[rows]
+    contrast = (1 + 0.15 * (2 * torch.rand((n, 1, 1, 1, 1, 1), generator=g) - 1))[rows]
+    mean = images.mean(dim=(-1, -2, -3), keepdim=True)
+    out = (images - mean) * contrast + mean
+    out = out * gain + bright + 0.03 * torch.randn(out.shape, generator=g)
+    return out.clamp(-1.0, 1.0)
+
+
 class BatchBuilder:
     """Builds batches for one dataset and one model config."""
 
-    def __init__(self, ds: LeRobotDataset, cache: FrameCache, config, norm_stats: dict | None = None, time_alpha: float = 1.5):
+    def __init__(self, ds: LeRobotDataset, cache: FrameCache, config, norm_stats: dict | None = None, time_alpha: float = 1.5,
+                 augment: bool = False):
         self.ds, self.cache, self.config = ds, cache, config
         self.time_alpha = time_alpha  # flow-matching time ~ Beta(time_alpha, 1), see model.flow.sample_time
+        self.augment = augment
         self.cameras = CAMERAS[: config.num_views]
         missing = [c for c in self.cameras if c not in cache.cameras]
         if missing:
@@ -106,8 +124,11 @@ class BatchBuilder:
         frames = idx.frames[rows]  # (B, T)
         imgs = self.cache.gather(frames, self.cameras)  # (B, T, V, H, W, 3) uint8
         f = torch.from_numpy(frames)
+        images = images_to_model(imgs, c.vision.image_size)
+        if self.augment:
+            images = color_jitter(images, g, n, rows)
         batch = {
-            "images": images_to_model(imgs, c.vision.image_size),
+            "images": images,
             "image_valid": torch.ones(*frames.shape, len(self.cameras), dtype=torch.bool),
             "unit_valid": torch.from_numpy(idx.unit_valid[rows].copy()),
             "tokens": self.tokens[f],

@@ -92,10 +92,10 @@ def _init_worker() -> None:
 
 def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, image_size: int = 96, options: dict | None = None,
            rollout: RolloutConfig | None = None, codec: str = "libsvtav1", resume: bool = False, instruction: str | None = None,
-           max_attempts: int | None = None, progress: bool = True, keep_failed: bool = False) -> dict:
+           max_attempts: int | None = None, progress: bool = True, keep_failed: bool = False, crf: int = 30) -> dict:
     """Record ``episodes`` successful expert episodes (seeds ``seed, seed+1, ...``) into ``out``."""
     rollout = rollout or RolloutConfig(max_frames=0, stop_on_success=False)
-    writer = LeRobotWriter(out, image_shape=(image_size, image_size), codec=codec, resume=resume)
+    writer = LeRobotWriter(out, image_shape=(image_size, image_size), codec=codec, crf=crf, resume=resume)
     done_seeds = {e.get("extra/seed") for e in writer.episode_rows}
     need = episodes - writer.num_episodes
     max_attempts = max_attempts or 2 * episodes + 10
@@ -145,12 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--interval", type=int, default=5, help="frames between expert re-plans")
     ap.add_argument("--no-executor", action="store_true", help="send targets straight to env.step instead of the ChunkExecutor")
     ap.add_argument("--codec", default="libsvtav1", choices=["libsvtav1", "libx264"])
+    ap.add_argument("--crf", type=int, default=30, help="video quality (lower = closer to the rendered frames; 0 = lossless luma with x264)")
     ap.add_argument("--instruction", default=None, help="task string stored in the dataset (default: the env's instruction)")
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args(argv)
     options = dict(o.split("=", 1) for o in args.option)
     rollout = RolloutConfig(max_frames=0, interval=args.interval, executor=not args.no_executor, stop_on_success=False)
     summary = record(args.task, args.episodes, args.out, args.workers, args.seed, args.image_size, options, rollout,
-                     args.codec, args.resume, args.instruction)
+                     args.codec, args.resume, args.instruction, crf=args.crf)
     print(summary)
     return 0 if summary["episodes"] >= args.episodes else 1
