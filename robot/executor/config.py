@@ -31,7 +31,10 @@ class ExecutorConfig:
     # --- limits
     position_margin: float = 0.01  # [rad] joint targets are kept this far inside the limits
     range_tolerance: float = 0.05  # [rad] joint values further outside the limits refuse the chunk
-    gripper_tolerance: float = 0.01  # [m] the same for the gripper opening
+    # [m] the same for the gripper opening. Wider than for joints: a finger target past fully open or
+    # closed is harmless once clamped, and flow-matching policies overshoot the range ends their
+    # demonstrations sit on (a trained shell-game model: by up to 1.5 cm, whole chunks refused)
+    gripper_tolerance: float = 0.03
     limit_scale: float = 1.0  # scales the velocity / acceleration / jerk limits (<= 1 is safer)
     max_tracking_error: float | None = None  # [rad or m] measured vs commanded; exceeded -> e-stop
     # --- collisions and Cartesian chunks (robot.kinematics)
