@@ -149,12 +149,15 @@ def nearest_reference_hits(pred, target, keys: list, slot) -> dict:
     and slot; a slot with no sample under a key is never chosen."""
     import numpy as np
 
-    keys_arr = np.array([hash(k) for k in keys])
+    refs = {}  # (key, slot) -> mean target of the samples with that key and slot
+    for k in set(keys):
+        rows = np.array([kk == k for kk in keys])
+        for s in range(3):
+            if np.any(rows & (slot == s)):
+                refs[k, s] = target[rows & (slot == s)].mean(0)
     out: dict = {}
     for i, key in enumerate(keys):
-        same = keys_arr == keys_arr[i]
-        d = [float(np.linalg.norm(pred[i] - target[same & (slot == s)].mean(0))) if np.any(same & (slot == s)) else np.inf
-             for s in range(3)]
+        d = [float(np.linalg.norm(pred[i] - refs[key, s])) if (key, s) in refs else np.inf for s in range(3)]
         out.setdefault(key, []).append(bool(int(np.argmin(d)) == slot[i]))
     return out
 

@@ -159,7 +159,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
 
     start_step = 0
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.95))
-    builder = BatchBuilder(ds, cache, model.config, time_alpha=cfg.time_alpha, augment=cfg.augment)
+    builder = BatchBuilder(ds, cache, model.config, time_alpha=cfg.time_alpha)
     norm_stats = builder.norm_stats
     if cfg.resume and (out / "last" / "train_state.pt").exists():
         from streampi import checkpoint
@@ -204,7 +204,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     for step in range(start_step, cfg.steps):
         rng = np.random.default_rng([cfg.seed, step])
         idx = sampler.sample(rng, cfg.batch_size)
-        batch = builder.build(idx, rng, rows=mine, device=device)
+        batch = builder.build(idx, rng, rows=mine, device=device, augment=cfg.augment)
         # Weight by this rank's share of valid actions: DDP averages over ranks, so the sum over
         # ranks of (share * world * local mean) equals the whole batch's valid-weighted mean.
         n_valid = batch["action_valid"].sum().to(torch.float64)

@@ -78,11 +78,9 @@ def color_jitter(images: torch.Tensor, g: torch.Generator, n: int, rows: slice) 
 class BatchBuilder:
     """Builds batches for one dataset and one model config."""
 
-    def __init__(self, ds: LeRobotDataset, cache: FrameCache, config, norm_stats: dict | None = None, time_alpha: float = 1.5,
-                 augment: bool = False):
+    def __init__(self, ds: LeRobotDataset, cache: FrameCache, config, norm_stats: dict | None = None, time_alpha: float = 1.5):
         self.ds, self.cache, self.config = ds, cache, config
         self.time_alpha = time_alpha  # flow-matching time ~ Beta(time_alpha, 1), see model.flow.sample_time
-        self.augment = augment
         self.cameras = CAMERAS[: config.num_views]
         missing = [c for c in self.cameras if c not in cache.cameras]
         if missing:
@@ -111,9 +109,11 @@ class BatchBuilder:
         padded[:, : actions.shape[1]] = actions
         self.actions = torch.from_numpy(padded)
 
-    def build(self, idx: SampleIndices, rng: np.random.Generator, rows: slice = slice(None), device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+    def build(self, idx: SampleIndices, rng: np.random.Generator, rows: slice = slice(None), device: torch.device | str = "cpu",
+              augment: bool = False) -> dict[str, torch.Tensor]:
         """The batch for ``idx[rows]``; noise and time are drawn for the whole of ``idx`` from ``rng``
-        first, so any split of the rows sees the same draws as the unsplit batch."""
+        first, so any split of the rows sees the same draws as the unsplit batch. ``augment``:
+        ``color_jitter`` the images (training batches only; held-out losses stay comparable)."""
         from streampi.model.flow import sample_time
 
         c = self.config
@@ -125,7 +125,7 @@ class BatchBuilder:
         imgs = self.cache.gather(frames, self.cameras)  # (B, T, V, H, W, 3) uint8
         f = torch.from_numpy(frames)
         images = images_to_model(imgs, c.vision.image_size)
-        if self.augment:
+        if augment:
             images = color_jitter(images, g, n, rows)
         batch = {
             "images": images,
