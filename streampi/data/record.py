@@ -77,7 +77,7 @@ def record_one(job: RecordJob) -> tuple[int, Episode | None, dict]:
             state=np.stack(res.states),
             action=np.stack(res.actions),
             task=job.instruction or env.instruction,
-            extra={"seed": job.seed, "success": bool(res.success), **episode_info(env)},
+            extra={"seed": job.seed, "success": bool(res.success), "perturb_std": job.rollout.perturb_std, **episode_info(env)},
         )
         return job.seed, ep, stats
     finally:
@@ -127,7 +127,8 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
         if bar is not None:
             bar.close()
     summary = {"task": task, "episodes": writer.num_episodes, "frames": writer.num_frames, "failed_seeds": failed,
-               "wall_s": round(time.time() - t0, 1), "sim_s": round(sim_seconds, 1), "out": out, "options": dict(opts)}
+               "wall_s": round(time.time() - t0, 1), "sim_s": round(sim_seconds, 1), "out": out, "options": dict(opts),
+               "perturb_std": rollout.perturb_std}
     if writer.num_episodes < episodes:
         print(f"warning: only {writer.num_episodes} of {episodes} episodes succeeded within {max_attempts} seeds", file=sys.stderr)
     return summary
@@ -144,13 +145,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="task option, e.g. level=touch, swaps=easy")
     ap.add_argument("--interval", type=int, default=5, help="frames between expert re-plans")
     ap.add_argument("--no-executor", action="store_true", help="send targets straight to env.step instead of the ChunkExecutor")
+    ap.add_argument("--perturb-std", type=float, default=0.0,
+                    help="noise injection: the arms execute the expert's chunks plus a slow random joint offset of this std [rad] "
+                         "while the labels stay the expert's (DART-style; 0 = off)")
+    ap.add_argument("--perturb-gripper-std", type=float, default=0.002, help="the same for the grippers [m]")
     ap.add_argument("--codec", default="libsvtav1", choices=["libsvtav1", "libx264"])
     ap.add_argument("--crf", type=int, default=30, help="video quality (lower = closer to the rendered frames; 0 = lossless luma with x264)")
     ap.add_argument("--instruction", default=None, help="task string stored in the dataset (default: the env's instruction)")
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args(argv)
     options = dict(o.split("=", 1) for o in args.option)
-    rollout = RolloutConfig(max_frames=0, interval=args.interval, executor=not args.no_executor, stop_on_success=False)
+    rollout = RolloutConfig(max_frames=0, interval=args.interval, executor=not args.no_executor, stop_on_success=False,
+                            perturb_std=args.perturb_std, perturb_gripper_std=args.perturb_gripper_std)
     summary = record(args.task, args.episodes, args.out, args.workers, args.seed, args.image_size, options, rollout,
                      args.codec, args.resume, args.instruction, crf=args.crf)
     print(summary)

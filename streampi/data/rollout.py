@@ -5,16 +5,22 @@ The same loop records demonstrations (``streampi record``) and evaluates policie
 every ``δ`` frames the chunk source gets the newest observation and returns an ``ActionChunk``;
 between frames the ``ChunkExecutor`` is ticked at its control rate and its commands drive the
 physics. With ``executor=False`` the chunk's targets go straight to ``env.step`` instead.
+
+Noise injection (``perturb_std > 0``, for recording, DART-style): the arms execute each chunk plus a
+slowly varying joint offset while the recorded label stays the source's own chunk. A learned
+policy never holds a pose exactly; demonstrations that only ever show the exact pose teach it to
+read its own small drift as a decision. With the offsets the data shows the expert's labels
+pulling the arms back from poses it never commanded.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
 from robot.piper import params
-from streampi.types import CONTROL_HZ, ActionChunk, Observation
+from streampi.types import ARMS, CONTROL_HZ, ActionChunk, Observation, arm_slice
 
 ChunkSource = Callable[[Observation], ActionChunk]
 _LOWER, _UPPER = params.state_lower(), params.state_upper()
@@ -35,6 +41,9 @@ class RolloutConfig:
     clip_to_limits: bool = True
     stop_on_success: bool = True
     extra_frames: int = 0  # frames kept after success (lets a recorded demo show the outcome)
+    perturb_std: float = 0.0  # [rad] std of the executed offset per arm joint (0 = off); see the module doc
+    perturb_gripper_std: float = 0.002  # [m] the same for each gripper (only with perturb_std > 0)
+    perturb_corr: float = 0.8  # correlation of the offsets of successive chunks (AR(1): a slow drift)
 
 
 @dataclass
@@ -46,6 +55,13 @@ class RolloutResult:
     actions: list[np.ndarray] = field(default_factory=list)
     chunk_times: list[float] = field(default_factory=list)  # seconds per chunk request
     rejected: int = 0
+
+
+def perturbation_scale(cfg: RolloutConfig) -> np.ndarray:
+    """(14,) std of the executed offset: ``perturb_std`` on arm joints, ``perturb_gripper_std`` on grippers."""
+    scale = np.full(len(_LOWER), cfg.perturb_std)
+    scale[[arm_slice(a).stop - 1 for a in ARMS]] = cfg.perturb_gripper_std
+    return scale
 
 
 def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Generator | None = None, record: bool = False) -> RolloutResult:
@@ -70,6 +86,8 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
     chunk_start = 0
     next_request = 0
     success_at: int | None = None
+    offset = np.zeros(len(_LOWER))  # (14,) executed minus labelled target (noise injection)
+    scale = perturbation_scale(cfg) if cfg.perturb_std > 0 else None
     for f in range(cfg.max_frames):
         if f >= next_request:
             t = time.perf_counter()
@@ -78,7 +96,13 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
             chunk_start = f
             if cfg.clip_to_limits:
                 chunk.actions = np.clip(chunk.actions, _LOWER, _UPPER).astype(np.float32)
-            if executor is not None and not executor.submit(chunk, now=sim.time):
+            executed = chunk
+            if scale is not None:
+                rho = cfg.perturb_corr
+                offset = rho * offset + np.sqrt(1 - rho * rho) * scale * rng.standard_normal(len(scale))
+                noisy = np.clip(chunk.actions + offset, _LOWER, _UPPER).astype(np.float32)
+                executed = replace(chunk, actions=noisy)
+            if executor is not None and not executor.submit(executed, now=sim.time):
                 result.rejected += 1
             step = cfg.interval if cfg.jitter is None else int(rng.integers(cfg.jitter[0], cfg.jitter[1] + 1))
             next_request = f + step
@@ -89,7 +113,7 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
             result.states.append(np.asarray(obs.state, np.float32))
             result.actions.append(np.asarray(label, np.float32))
         if executor is None:
-            obs = env.step(label)
+            obs = env.step(executed.actions[min(f - chunk_start, chunk.horizon - 1)])
         else:
             frame_end = t0 + (f + 1) / CONTROL_HZ
             while sim.time < frame_end - 1e-9:

@@ -1,0 +1,33 @@
+"""Noise injection while recording: the arms execute a perturbed chunk, the labels stay the expert's."""
+import numpy as np
+
+from sim.experts import ready_q14
+from streampi.data.record import RecordJob, record_one
+from streampi.data.rollout import RolloutConfig, perturbation_scale
+
+SHELL = (("level", "touch"), ("swaps", "none"))
+
+
+def _hold(perturb_std: float):
+    # frames 0-11: the ball is being covered, the expert holds the ready pose
+    job = RecordJob("shell_game", 3, 64, SHELL, RolloutConfig(max_frames=12, stop_on_success=False, perturb_std=perturb_std),
+                    keep_failed=True)
+    _, ep, _ = record_one(job)
+    return ep
+
+
+def test_perturbed_hold_keeps_clean_labels():
+    q0 = ready_q14()
+    clean, noisy = _hold(0.0), _hold(0.03)
+    assert np.abs(clean.state - q0).max() < 1e-3  # the expert's hold is exact without noise
+    assert np.abs(clean.action - q0).max() < 1e-6
+    assert np.abs(noisy.state[6:] - q0).max() > 0.01  # the arms were pushed off the pose ...
+    assert np.abs(noisy.action - q0).max() < 1e-6  # ... and the labels still say "hold the ready pose"
+    assert noisy.extra["perturb_std"] == 0.03
+
+
+def test_perturbation_scale_separates_grippers():
+    scale = perturbation_scale(RolloutConfig(perturb_std=0.03, perturb_gripper_std=0.002))
+    assert scale.shape == (14,)
+    assert scale[6] == scale[13] == 0.002
+    assert np.all(np.delete(scale, [6, 13]) == 0.03)
