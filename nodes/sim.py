@@ -47,6 +47,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--task", default="shell_game", choices=simlib.TASKS)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--level", default=None, help="task level (see the task's docstring)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="task option for --task, as in `streampi record` (e.g. swaps=none)")
     p.add_argument("--image-size", type=int, default=96,
                    help="camera resolution; keep the one the policy was trained on (recordings: 96)")
     p.add_argument("--fps", type=float, default=CONTROL_HZ)
@@ -56,6 +58,19 @@ def parse(argv: list[str]) -> argparse.Namespace:
                    help="start the next seed when an episode ends")
     p.add_argument("--reset-pause", type=float, default=1.0, help="seconds to keep simulating after the end")
     return p.parse_args(argv)
+
+
+def task_options(args: argparse.Namespace) -> dict:
+    """``sim.make`` keyword arguments for ``--task`` from ``--level`` and ``--option KEY=VALUE``."""
+    kw = {}
+    for item in args.option:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--option wants KEY=VALUE, got {item!r}")
+        kw[key] = value
+    if args.level:
+        kw["level"] = args.level
+    return kw
 
 
 class SimNode:
@@ -107,7 +122,7 @@ class SimNode:
 
     def _load(self, task: str, seed: int) -> None:
         if self.env is None or task != self.task:
-            kw = {"level": self.args.level} if self.args.level and task == self.args.task else {}
+            kw = task_options(self.args) if task == self.args.task else {}
             env = simlib.make(task, seed=seed, image_size=self.args.image_size, **kw)  # may refuse: keep the old
             if self.env is not None:
                 self.env.close()

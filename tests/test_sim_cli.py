@@ -26,3 +26,21 @@ def test_check_without_writing(capsys):
     assert cli.main(["--task", "rolling_bottle", "--check", "2", "--no-write"]) == 0
     out = capsys.readouterr().out
     assert "| rolling_bottle | lift | expert | 2/2 |" in out and "| hold | 0/2 |" in out
+
+
+def test_sim_node_task_options_reach_the_task():
+    import pytest
+
+    import sim as simlib
+    from nodes import sim as sim_node
+
+    args = sim_node.parse(["--task", "shell_game", "--level", "touch", "--option", "swaps=none"])
+    kw = sim_node.task_options(args)
+    assert kw == {"level": "touch", "swaps": "none"}
+    env = simlib.make("shell_game", seed=0, image_size=32, **kw)
+    try:
+        assert env.level == "touch" and env.swap_set == ("L", "M", "R")
+    finally:
+        env.close()
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        sim_node.task_options(sim_node.parse(["--option", "swaps"]))
