@@ -3,17 +3,24 @@
 Chunks are submitted with their arrival time on this host's clock (the clock the sim / camera
 stamps observations with on the robot PC). Every tick publishes one command per arm; the
 executor's own status goes out on ``executor/status`` at 10 Hz for the dashboard.
+
+Ticks run on a fixed 200 Hz grid (absolute deadlines). An accepted chunk also wakes the loop for one
+extra tick right away (unless a scheduled one is due within ``ARRIVAL_TICK_MIN``), so its first
+command does not wait up to a period for the grid (``arrival_ticks`` in the counters); the grid is
+not shifted. ``status["loop"]`` carries the period error |actual - nominal period| of every
+scheduled tick since the previous status (``streampi bench e2e`` reports it for the running stack).
 """
 from __future__ import annotations
 
 import argparse
 import collections
 import threading
+import time
 
 import numpy as np
 
 from nodes import messages as M
-from nodes.node import Manifest, Node, Port, Rate, add_args, now, setup_logging
+from nodes.node import Manifest, Node, Port, add_args, now, setup_logging
 from robot.executor import ChunkExecutor, ExecutorConfig
 from robot.executor.timing import request_realtime_priority
 from streampi.types import ARMS, STATE_DIM, arm_slice
@@ -33,6 +40,7 @@ MANIFEST = Manifest(
     ),
 )
 STATE_STALE = 0.25  # [s] arm state older than this is reported (commands continue from the plan)
+ARRIVAL_TICK_MIN = 1e-3  # [s] no extra tick for a chunk when the next scheduled one is this close
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -42,14 +50,18 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--watchdog", type=float, default=0.5, help="no fresh chunk for this long -> hold [s]")
     p.add_argument("--lookahead", type=float, default=0.0)
     p.add_argument("--no-collisions", action="store_true", help="skip arm-arm / arm-table checks of chunks")
+    p.add_argument("--eager-collisions", action="store_true",
+                   help="check every knot of a chunk on arrival (default: the knots due soon, the rest tick by tick)")
+    p.add_argument("--no-arrival-tick", action="store_true",
+                   help="a new chunk waits for the next scheduled tick (default: one extra tick on arrival)")
     p.add_argument("--realtime", action="store_true",
                    help="run the control loop under SCHED_FIFO (needs CAP_SYS_NICE; refused -> default scheduler, logged)")
     return p.parse_args(argv)
 
 
 class ExecutorNode:
-    def __init__(self, node: Node, config: ExecutorConfig) -> None:
-        self.node, self.config = node, config
+    def __init__(self, node: Node, config: ExecutorConfig, arrival_tick: bool = True) -> None:
+        self.node, self.config, self.arrival_tick = node, config, arrival_tick
         self.executor = ChunkExecutor(config)
         self._carried: collections.Counter = collections.Counter()  # counters of executors replaced at resets
         self._lock = threading.Lock()
@@ -57,6 +69,8 @@ class ExecutorNode:
         self._state_at = {a: -1.0 for a in ARMS}
         self._restart = False
         self._chunk_ref: tuple[int, float] | None = None  # (policy seq, obs stamp) of the newest accepted chunk
+        self._arrived = threading.Event()  # a chunk was accepted: tick now
+        self.arrival_ticks = 0
         self.cmd_pubs = {a: node.publisher("arm_command", express=True, arm=a) for a in ARMS}
         self.status_pub = node.publisher("executor_status")
         node.subscribe("chunk", self.on_chunk)
@@ -71,6 +85,8 @@ class ExecutorNode:
         if accepted:  # set after submit returns: a tick that reads it already plans with this chunk
             with self._lock:
                 self._chunk_ref = (msg.seq, msg.timestamp)
+            if self.arrival_tick:
+                self._arrived.set()
 
     def on_state(self, msg: M.JointState) -> None:
         with self._lock:
@@ -105,40 +121,72 @@ class ExecutorNode:
         return {"mode": st["mode"], "estop": st["estop"], "counters": self.counters(st["counters"]),
                 "chunk": st["chunk"]}
 
-    def run(self) -> None:
-        rate, seq, last_status = Rate(self.config.control_hz), 0, 0.0
+    def tick(self, seq: int) -> float | None:
+        """One executor tick and its two arm commands; returns its time (None: no arm state yet)."""
+        q = self.measured()
+        if q is None:
+            self.node.state = "waiting for arm state"
+            return None
+        with self._lock:
+            restart, self._restart = self._restart, False
+            if restart:
+                self._chunk_ref = None
+            ref = self._chunk_ref
+        if restart:  # the sim reset the arms: start over from where they are now
+            old = self.executor
+            with self._lock:
+                self._carried.update(old.counters)
+            self.executor = ChunkExecutor(self.config)
+            if old.estopped:
+                self.executor.estop("kept across an episode reset")
+        t = now()
+        cmd = self.executor.tick(t, q)
+        ref_seq, ref_stamp = ref if ref is not None else (None, None)
+        for arm in ARMS:
+            self.cmd_pubs[arm].put(M.JointCommand(arm, t, cmd[arm_slice(arm)].astype(np.float32), seq,
+                                                  chunk_seq=ref_seq, chunk_stamp=ref_stamp))
+        return t
+
+    def wait(self, deadline: float) -> bool:
+        """Sleep until ``deadline``, ticking once whenever a chunk is accepted meanwhile; False on stop."""
         while self.node.running:
-            q = self.measured()
-            if q is None:
-                self.node.state = "waiting for arm state"
-            else:
-                with self._lock:
-                    restart, self._restart = self._restart, False
-                    if restart:
-                        self._chunk_ref = None
-                    ref = self._chunk_ref
-                if restart:  # the sim reset the arms: start over from where they are now
-                    old = self.executor
-                    with self._lock:
-                        self._carried.update(old.counters)
-                    self.executor = ChunkExecutor(self.config)
-                    if old.estopped:
-                        self.executor.estop("kept across an episode reset")
-                t = now()
-                cmd = self.executor.tick(t, q)
-                ref_seq, ref_stamp = ref if ref is not None else (None, None)
-                for arm in ARMS:
-                    self.cmd_pubs[arm].put(M.JointCommand(arm, t, cmd[arm_slice(arm)].astype(np.float32), seq,
-                                                          chunk_seq=ref_seq, chunk_stamp=ref_stamp))
-                seq += 1
+            delay = deadline - time.monotonic()
+            if delay <= 0.0:
+                return True
+            if self._arrived.wait(delay):
+                self._arrived.clear()
+                if deadline - time.monotonic() > ARRIVAL_TICK_MIN and self.tick(self._seq) is not None:
+                    self._seq += 1
+                    self.arrival_ticks += 1
+        return False
+
+    def run(self) -> None:
+        period = 1.0 / self.config.control_hz
+        self._seq, last_status, overruns = 0, 0.0, 0
+        prev: float | None = None
+        errors: list[float] = []  # |period - nominal| of the scheduled ticks since the last status [ms]
+        deadline = time.monotonic()
+        while self.node.running:
+            t = self.tick(self._seq)
+            if t is not None:
+                self._seq += 1
+                if prev is not None:
+                    errors.append(round(abs(t - prev - period) * 1e3, 4))
+                prev = t
                 if t - last_status >= 0.1:  # status() copies the plan ahead: not every tick
                     last_status = t
                     st = self.executor.status()
                     st["counters"] = self.counters(st["counters"])
-                    st["loop_overruns"] = rate.overruns
+                    st["loop_overruns"] = overruns
+                    st["loop"] = {"hz": self.config.control_hz, "period_error_ms": errors, "arrival_ticks": self.arrival_ticks}
+                    errors = []
                     self.node.state = st["mode"]
                     self.status_pub.put(M.Status(self.node.name, t, st["mode"], st["counters"], st))
-            if not rate.wait(self.node.stop_event):
+            deadline += period
+            if time.monotonic() > deadline:  # overran a whole period: skip ahead, keep the grid
+                overruns += 1
+                deadline += period * np.ceil((time.monotonic() - deadline) / period)
+            if not self.wait(deadline):
                 break
 
 
@@ -146,13 +194,14 @@ def main(argv: list[str]) -> int:
     args = parse(argv)
     setup_logging(args.log_level, args.name or "executor")
     cfg = ExecutorConfig(control_hz=args.hz, merge=args.merge, watchdog_timeout=args.watchdog,
-                         lookahead=args.lookahead, check_collisions=not args.no_collisions)
+                         lookahead=args.lookahead, check_collisions=not args.no_collisions,
+                         collision_eager=args.eager_collisions)
     node = Node.from_args(MANIFEST, args)
     node.install_signal_handlers()
     if args.realtime:  # the loop runs on this (main) thread; Zenoh's threads keep the default policy
         node.log.info("control loop scheduler: %s", request_realtime_priority())
     try:
-        ExecutorNode(node, cfg).run()
+        ExecutorNode(node, cfg, arrival_tick=not args.no_arrival_tick).run()
     finally:
         node.close()
     return 0

@@ -10,6 +10,7 @@ Joint vectors: ``q6`` = six arm joints [rad]; two-arm vectors are the shared 14-
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,6 +142,13 @@ class TwoArmKinematics:
                 self._q_index.append(self.model.joints[self.model.getJointId(f"{a}_{j}")].idx_q)
         self._add_collision_pairs()
         self.geom_data = pin.GeometryData(self.geom_model)
+        # GJK must start from its default guess: seeded with the previous query's (coal's cached guess,
+        # on by default) it missed 1 cm box-box penetrations of the fingers depending on what was
+        # checked before (tests/test_executor_collisions.py)
+        with warnings.catch_warnings():  # the switch is deprecated in coal 3 but still the one that acts
+            warnings.simplefilter("ignore", DeprecationWarning)
+            for req in self.geom_data.collisionRequests:
+                req.enable_cached_gjk_guess = False
 
     # --- world-frame kinematics ----------------------------------------------------------------
     def fk(self, arm: str, q6: np.ndarray, frame: str = "grasp") -> np.ndarray:
@@ -200,4 +208,6 @@ class TwoArmKinematics:
         return sorted(out)
 
     def in_collision(self, q14: np.ndarray) -> bool:
-        return bool(self.collisions(q14))
+        """Whether any pair of ``collisions()`` collides; stops at the first and names none
+        (~0.05 ms vs ~0.3 ms: the executor checks plan knots with it)."""
+        return bool(pin.computeCollisions(self.model, self.data, self.geom_model, self.geom_data, self._pin_q(q14), True))

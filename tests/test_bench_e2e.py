@@ -37,6 +37,21 @@ def test_analyse_splits_reaction_latency_and_command_age():
     assert r["commands"] == len(ages) and r["command_obs_age_ms"]["max"] == pytest.approx(max(ages) * 1e3)
 
 
+def test_executor_loop_gathers_period_errors_and_counter_deltas_inside_the_window():
+    def status(t, errors, accepted, knots):
+        counters = {"accepted": accepted, "collision_knots_checked": knots, "rejected_stale": 1}
+        loop = {"period_error_ms": errors, "arrival_ticks": accepted}
+        return M.Status("executor", t, "tracking", counters, {"loop": loop, "loop_overruns": 2})
+
+    sts = [status(0.9, [50.0], 0, 0), status(1.0, [0.1, 0.2], 10, 130), status(1.1, [0.3, 3.0], 12, 160),
+           status(2.5, [9.0], 20, 300)]
+    lp = e2e.executor_loop(sts, t0=0.95, t1=2.0)
+    assert lp["scheduled_ticks"] == 4 and lp["period_error_ms"]["max"] == pytest.approx(3.0)
+    assert lp["period_error_ms"]["median"] == pytest.approx(0.25)
+    assert lp["chunks_accepted"] == 2 and lp["collision_knots_per_chunk"] == pytest.approx(15.0)
+    assert lp["arrival_ticks"] == 2 and lp["chunks_refused"] == 0 and lp["overruns"] == 0
+
+
 def test_chunk_label_round_trips_and_is_optional():
     msg = M.JointCommand("right", 2.0, Q, 7, chunk_seq=3, chunk_stamp=1.9)
     back = M.decode(msg.encode(), "joint_command")
@@ -67,7 +82,7 @@ def test_e2e_smoke_run_writes_every_field(tmp_path):
     assert rc == 0
     doc = json.loads((tmp_path / "e2e.json").read_text())
     for key in ("benchmark", "command", "machine", "table", "frames", "cache", "mode", "policy_threads", "deltas",
-                "loadavg_start", "loadavg_end", "runs", "target"):
+                "loadavg_start", "loadavg_end", "runs", "target", "executor_collision_check", "executor_arrival_tick", "executor_realtime"):
         assert key in doc, key
     (run,) = doc["runs"]
     for key in ("reaction_ms", "capture_to_step_start_ms", "step_ms", "publish_to_first_command_ms",
@@ -76,5 +91,12 @@ def test_e2e_smoke_run_writes_every_field(tmp_path):
                 "stages_ms"):
         assert key in run, key
     assert set(e2e.STAGES.values()) <= set(run["stages_ms"])
+    loop = run["executor_loop"]
+    for key in ("period_error_ms", "scheduled_ticks", "overruns", "arrival_ticks", "chunks_accepted",
+                "collision_knots_per_chunk", "collision_truncations", "chunks_refused"):
+        assert key in loop, key
+    assert loop["scheduled_ticks"] > 0 and {"median", "p99", "max"} <= set(loop["period_error_ms"])
+    assert loop["chunks_accepted"] > 0 and loop["collision_knots_per_chunk"] > 0  # the check ran
+    assert doc["executor_collision_check"] == "lazy" and doc["executor_arrival_tick"] is True
     assert run["delta"] == 3 and run["commands"] > 0
     assert {"reaction_p50_ms", "best_p50_ms", "met"} <= set(doc["target"])

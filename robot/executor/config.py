@@ -39,7 +39,12 @@ class ExecutorConfig:
     max_tracking_error: float | None = None  # [rad or m] measured vs commanded; exceeded -> e-stop
     # --- collisions and Cartesian chunks (robot.kinematics)
     check_collisions: bool = True
-    collision_stride: int = 2  # check every n-th knot (and the last) of a chunk: ~0.4 ms per knot
+    collision_stride: int = 1  # check every n-th knot (and the last) of a plan: ~0.05 ms per knot
+    # [s] the check runs this far ahead of what the next tick samples, about the fastest stop from full
+    # speed (0.28 s), so a plan cut at a colliding knot found there can stop at the knot before it.
+    # submit checks that far (and through the cross-fade), refusing the chunk; the ticks the rest.
+    collision_lead: float = 0.3
+    collision_eager: bool = False  # check every knot of a chunk in submit (slower first command)
     cartesian: bool = False  # chunks hold per arm [x, y, z, rx, ry, rz, gripper] (rotation vector)
 
     def __post_init__(self) -> None:
@@ -49,6 +54,8 @@ class ExecutorConfig:
             raise ValueError("control_hz, max_step, watchdog_timeout and blend must be positive")
         if self.crossfade_steps < 1 or self.ensemble_chunks < 1 or self.collision_stride < 1:
             raise ValueError("crossfade_steps, ensemble_chunks and collision_stride must be >= 1")
+        if self.collision_lead < 0:
+            raise ValueError("collision_lead must be >= 0")
         if not 0.0 < self.limit_scale <= 1.0:
             raise ValueError("limit_scale must be in (0, 1]")
 

@@ -1,10 +1,22 @@
 """ChunkExecutor: action chunks in, smooth, limited, safe 14-dim joint commands out at a fixed rate.
 
-Data flow per accepted chunk (``submit``): validate -> (Cartesian: IK) -> collision check -> drop the
-actions whose time has passed -> merge with the plan in use (latest / linear / ensemble) -> new plan.
-Per tick (``tick(now, measured)``): sample the plan at ``now + lookahead`` -> clamp into the joint
-limits -> per arm one ruckig step (see otg.py), or a jerk-limited stop when there is nothing fresh
-to follow (no plan, watchdog, e-stop).
+Data flow per accepted chunk (``submit``): validate -> (Cartesian: IK) -> drop the actions whose
+time has passed -> merge with the plan in use (latest / linear / ensemble) -> collision check of the
+merged knots due soon -> new plan.
+Per tick (``tick(now, measured)``): collision check of the plan's next knots (if not yet done) ->
+sample the plan at ``now + lookahead`` -> clamp into the joint limits -> per arm one ruckig step
+(see otg.py), or a jerk-limited stop when there is nothing fresh to follow (no plan, watchdog, e-stop).
+
+Collision check (arm-arm, arm-table; off with ``check_collisions=False``): every knot of the merged
+plan is checked before a tick may sample it, but not all in ``submit``. There, only the knots up to
+``collision_lead`` + ``crossfade_steps`` knots past the one due at arrival are checked; if one of
+them collides the chunk is refused (``rejected_collision``) and the plan in use stays. The rest are
+checked by the ticks, ``collision_lead`` knots ahead of the next tick's sample; a colliding knot
+found there ends the plan at the last checked-safe knot before it, so the arm comes to rest there
+(``collision_truncations``), until a new chunk replaces the plan. Ticks only sample the checked
+prefix of the plan (its tangents included), so no unchecked knot ever shapes a command. Knots a new
+chunk replaces before they are due are never checked: per chunk the check costs a few knots, not
+the whole horizon. ``collision_eager=True`` checks every knot in ``submit`` (refusing the chunk).
 
 The commands come from the executor's own trajectory state, never from the measured state, so they
 stay continuous whatever the feedback does. The measured state is used (1) to initialise that state
@@ -66,8 +78,12 @@ class ChunkExecutor:
         self._seq = 0
         self._now: float | None = None
         self._initialized = False
-        self._plan: Plan | None = None
+        self._full: Plan | None = None  # the accepted (merged) plan, all knots
+        self._checked = 0  # its first knots that passed the collision check ...
+        self._plan: Plan | None = None  # ... which are what the ticks sample
         self._slopes: np.ndarray | None = None
+        self._last_collision = ""
+        self._cut = False  # the plan was cut at a colliding knot: go straight to its end and stop
         self._recent: collections.deque[Plan] = collections.deque(maxlen=self.cfg.ensemble_chunks)
         self._chunk_info: dict[str, Any] | None = None
         self._last_accept: float | None = None
@@ -106,36 +122,57 @@ class ChunkExecutor:
                 times, actions = times[i0:], actions[i0:]
             if self.cfg.cartesian:
                 actions = self._solve_ik(actions)
-            self._check_collisions(actions)
         except ChunkRejected as e:
             with self._lock:
-                self.counters[f"rejected_{e.reason}"] += 1
-                self._last_reject = str(e)
-            log.warning("chunk refused: %s", e)
+                self._refuse(e)
             return False
+        # Merge and early check under the lock: the merge reads the plan in use, the check shares the
+        # kinematics data with the ticks' checks, and both are short (~0.05 ms per knot).
         with self._lock:
-            if self._estop_reason is not None:  # latched while we were checking
-                self.counters["rejected_estop"] += 1
+            try:
+                if self._estop_reason is not None:  # latched while we were validating
+                    raise ChunkRejected("estop", f"e-stop latched ({self._estop_reason})")
+                t_merge = times[0] if now is None else now
+                plan = self._merge(times, actions, t_merge, dt)
+                n = len(plan.times)
+                if not self.cfg.collision_eager:  # and through the cross-fade: there the chunk takes over
+                    fade = int(np.searchsorted(plan.times, t_merge, side="left")) + self.cfg.crossfade_steps + 1
+                    n = min(max(self._knots_needed(plan, t_merge), fade), n)
+                bad = self._first_collision(plan, 0, n)
+                if bad is not None:
+                    raise ChunkRejected("collision", f"action {bad} puts the arms in collision (arm-arm or arm-table)")
+            except ChunkRejected as e:
+                self._refuse(e)
                 return False
-            self._accept(chunk, times, actions, ts, dt, now, horizon)
+            self._accept(chunk, plan, Plan(times, actions), n, ts, dt, now, horizon)
         return True
 
-    def _accept(
-        self, chunk: Any, times: np.ndarray, actions: np.ndarray, ts: float, dt: float, now: float | None, horizon: int
-    ) -> None:
+    def _refuse(self, e: ChunkRejected) -> None:
+        self.counters[f"rejected_{e.reason}"] += 1
+        self._last_reject = str(e)
+        log.warning("chunk refused: %s", e)
+
+    def _merge(self, times: np.ndarray, actions: np.ndarray, t_merge: float, dt: float) -> Plan:
+        """The new chunk merged with the plan in use (all of its knots, checked or not: the merged
+        knots are what gets checked), clamped into the target box."""
         new = Plan(times, actions)
-        t_merge = times[0] if now is None else now
         if self.cfg.merge == "latest":
             plan = merge_latest(times, actions)
         elif self.cfg.merge == "linear":
-            plan = merge_linear(self._plan, times, actions, t_merge, self.cfg.crossfade_steps, dt)
+            plan = merge_linear(self._full, times, actions, t_merge, self.cfg.crossfade_steps, dt)
         else:
             plan = merge_ensemble([*self._recent, new], times, self.cfg.ensemble_m)
+        return Plan(plan.times, np.clip(plan.points, self.target_lower, self.target_upper))
+
+    def _accept(
+        self, chunk: Any, plan: Plan, new: Plan, checked: int, ts: float, dt: float, now: float | None, horizon: int
+    ) -> None:
         self._recent.append(new)
-        self._plan = Plan(plan.times, np.clip(plan.points, self.target_lower, self.target_upper))
-        self._slopes = self._plan.tangents()
+        self._full = plan
+        self._set_checked(checked)
+        self._cut = False
         self._seq += 1
-        self._last_accept = t_merge if now is not None else None
+        self._last_accept = now  # None: chunks before the first tick; the first tick starts the clock
         self._watchdog = False
         self.counters["accepted"] += 1
         self._chunk_info = {
@@ -163,16 +200,60 @@ class ChunkExecutor:
             _yield_gil()
         return out
 
-    def _check_collisions(self, actions: np.ndarray) -> None:
-        if not self.cfg.check_collisions or self._kin is None:
+    # ------------------------------------------------------------------ collision check
+    def _checking(self) -> bool:
+        return self.cfg.check_collisions and self._kin is not None
+
+    def _knots_needed(self, plan: Plan, now: float) -> int:
+        """How many knots of ``plan`` must be checked before the next tick after ``now``: those up to
+        ``collision_lead`` past the latest time that tick can sample, and one more (its tangent)."""
+        t = now + self.cfg.max_step + self.cfg.blend + self.cfg.lookahead + self.cfg.collision_lead
+        return min(int(np.searchsorted(plan.times, t, side="left")) + 2, len(plan.times))
+
+    def _first_collision(self, plan: Plan, start: int, stop: int) -> int | None:
+        """Index of the first colliding knot in [start, stop) (every ``collision_stride``-th knot and
+        the plan's last are checked), or None."""
+        if not self._checking():
+            return None
+        last = len(plan.times) - 1
+        for i in range(start, stop):
+            if i % self.cfg.collision_stride and i != last:
+                continue
+            self.counters["collision_knots_checked"] += 1
+            if self._kin.collides(plan.points[i]):
+                return i
+        return None
+
+    def _set_checked(self, n: int) -> None:
+        """Let the ticks follow the first ``n`` knots of the accepted plan (all of them when the check
+        is off). The tangents come from those knots alone, so an unchecked knot shapes no command."""
+        full = self._full
+        self._checked = len(full.times) if not self._checking() else max(min(n, len(full.times)), 1)
+        self._plan = Plan(full.times[: self._checked], full.points[: self._checked])
+        self._slopes = self._plan.tangents()
+
+    def _check_ahead(self, now: float) -> None:
+        """Extend the checked prefix of the plan to what the next tick may need; at a colliding knot
+        end the plan at the last checked-safe knot before it."""
+        full = self._full
+        if full is None or self._checked >= len(full.times):
             return
-        idx = list(range(0, len(actions), self.cfg.collision_stride))
-        if idx[-1] != len(actions) - 1:
-            idx.append(len(actions) - 1)
-        for i in idx:
-            if self._kin.collides(actions[i]):
-                raise ChunkRejected("collision", f"action {i} puts the arms in collision (arm-arm or arm-table)")
-            _yield_gil()
+        need = self._knots_needed(full, now)
+        if need <= self._checked:
+            return
+        bad = self._first_collision(full, self._checked, need)
+        if bad is None:
+            self._set_checked(need)
+            return
+        stride = self.cfg.collision_stride
+        safe = ((bad - 1) // stride) * stride  # the last knot checked before `bad`
+        self._full = Plan(full.times[: safe + 1], full.points[: safe + 1])
+        self._set_checked(safe + 1)
+        self._cut = True
+        self.counters["collision_truncations"] += 1
+        self._last_collision = (f"chunk {self._seq}: knot at t={full.times[bad]:.3f} puts the arms in collision; "
+                                f"plan ends at t={full.times[safe]:.3f}")
+        log.warning("collision ahead: %s", self._last_collision)
 
     # ------------------------------------------------------------------ commands out
     def tick(self, now: float, measured_state: Any) -> np.ndarray:
@@ -202,6 +283,7 @@ class ChunkExecutor:
                 self._now = now
             self.counters["ticks"] += 1
             self._measured = measured
+            self._check_ahead(self._now)
             self._step(t_prev, h)
             self._command = np.concatenate([g.p for _, g in self._groups])
             self._check_tracking()
@@ -232,7 +314,9 @@ class ChunkExecutor:
                 g.brake(h)
             self._target = np.concatenate([g.p for _, g in self._groups])
             return
-        p, v, a = self._target_state(t_prev + self.cfg.blend + self.cfg.lookahead)
+        # A cut plan's end is approached at rest from now on, not blend ahead of the plan's own
+        # (still moving) state: the stop then begins with the full lead of distance left.
+        p, v, a = self._target_state(math.inf if self._cut else t_prev + self.cfg.blend + self.cfg.lookahead)
         self._target = p
         for s, g in self._groups:
             if not g.track(p[s], v[s], a[s], h, self.cfg.blend):
@@ -282,7 +366,7 @@ class ChunkExecutor:
             if self._estop_reason is None:
                 return
             self._estop_reason = None
-            self._plan = self._slopes = None
+            self._plan = self._slopes = self._full = None
             self._recent.clear()
             self._chunk_info = None
             self._last_accept = None
@@ -303,9 +387,12 @@ class ChunkExecutor:
                 chunk["index"] = int(math.floor((now - chunk["timestamp"]) / chunk["dt"]))
                 chunk["age"] = now - chunk["timestamp"]
             plan = None
-            if self._plan is not None:
-                ahead = self._plan.ahead(now if now is not None else self._plan.times[0], PLAN_AHEAD_KNOTS)
-                plan = {"times": ahead.times.tolist(), "points": ahead.points.tolist()}
+            if self._full is not None:
+                t = now if now is not None else self._full.times[0]
+                ahead = self._full.ahead(t, PLAN_AHEAD_KNOTS)
+                plan = {"times": ahead.times.tolist(), "points": ahead.points.tolist(),
+                        # the ticks follow the plan up to here; later knots are not collision-checked yet
+                        "checked_until": float(self._plan.times[-1])}
             meas = self._measured
             err = None
             if meas is not None:
@@ -331,6 +418,7 @@ class ChunkExecutor:
                 "plan": plan,
                 "counters": dict(self.counters),
                 "last_reject": self._last_reject,
+                "last_collision": self._last_collision,
                 "collision_check": "off" if not self.cfg.check_collisions else (self._kin_error or "on"),
             }
 

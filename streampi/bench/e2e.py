@@ -18,6 +18,9 @@ Per chunk: ``reaction = first command labelled with it - its camera stamp``, spl
 total_s), ``publish -> first command`` (chunk transport + executor submit + wait for the tick).
 Per command: ``age = command time - stamp of the observation behind it``; it grows between chunks,
 so it depends on the inference interval δ (one row per δ).
+Executor loop in the stack: the period error |actual - nominal period| of its scheduled 200 Hz
+ticks (from ``executor/status``, which lists them per status), and the collision-checked knots
+per accepted chunk.
 
 Without ``--checkpoint`` a random tiny model is saved to a temporary directory with action
 normalization stats centred on the PiPER home pose (±0.02 rad), so its chunks are safe and
@@ -142,6 +145,25 @@ def analyse(chunks: list[tuple[float, Any]], commands: list[Any], frames: list[A
     }
 
 
+def executor_loop(statuses: list[Any], t0: float, t1: float) -> dict:
+    """The executor node's tick period error and counters between t0 and t1 (its status stamps)."""
+    inside = [m for m in statuses if t0 <= m.timestamp <= t1 and isinstance(m.info.get("loop"), dict)]
+    errors = [e for m in inside for e in m.info["loop"].get("period_error_ms", [])]
+    first, last = (inside[0].counters, inside[-1].counters) if inside else ({}, {})
+
+    def delta(key: str) -> float:
+        return last.get(key, 0) - first.get(key, 0)
+
+    chunks = delta("accepted")
+    return {"period_error_ms": summary(errors, scale=1.0), "scheduled_ticks": len(errors),
+            "overruns": int(inside[-1].info.get("loop_overruns", 0) - inside[0].info.get("loop_overruns", 0)) if inside else 0,
+            "arrival_ticks": int(inside[-1].info["loop"].get("arrival_ticks", 0) - inside[0].info["loop"].get("arrival_ticks", 0))
+            if inside else 0, "chunks_accepted": int(chunks),
+            "collision_knots_per_chunk": delta("collision_knots_checked") / chunks if chunks else None,
+            "collision_truncations": int(delta("collision_truncations")),
+            "chunks_refused": int(sum(delta(k) for k in last if k.startswith("rejected_")))}
+
+
 def cpu_seconds(pid: int) -> float | None:
     """User + system CPU time of a process so far (Linux /proc), None if it is gone."""
     try:
@@ -161,13 +183,14 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
     toml = STACK.format(robot=args.robot, task=args.task, image_size=args.image_size, fps=args.fps, policy=policy,
                         frames=args.frames, cache=args.cache, mode=args.mode, delta=delta, threads=args.threads,
                         policy_cpu=args.policy_cpu, wake=args.wake, clock_camera=args.clock_camera, hz=args.hz,
-                        executor_extra=', "--no-collisions"' if args.no_collisions else "")
+                        executor_extra="".join(f', "{f}"' for f in executor_flags(args)))
     with LaunchedStack(toml, workdir, name=f"e2e_delta{delta}") as stack, \
             Probe(args.robot, stack.endpoint, keep=1_000_000) as probe:
         probe.watch("chunk")
         probe.watch("arm_command", arm="left")
         probe.watch("image", camera="front")
         probe.watch("status")
+        probe.watch("executor_status")
         started = time.monotonic()
         if not probe.wait_for(lambda: any(c.chunk_seq is not None for c in probe.messages("arm_command")[-50:]),
                               timeout=args.startup):
@@ -180,6 +203,7 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
         time.sleep(0.3)
         res = analyse(probe.arrivals("chunk"), probe.messages("arm_command"), probe.messages("image"), t0, t1)
         res.update(delta=delta, startup_s=startup, duration_s=t1 - t0)
+        res["executor_loop"] = executor_loop(probe.messages("executor_status"), t0, t1)
         # share of one core each node used while measured: where the 2 shared cores went
         res["node_cpu_percent"] = {n: round((cpu1[n] - cpu0[n]) / (t1 - t0) * 100, 1)
                                    for n in cpu0 if cpu0[n] is not None and cpu1.get(n) is not None}
@@ -189,6 +213,11 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
         sim_info = probe.status_of("sim")
         res["sim_real_time_factor"] = sim_info.info.get("real_time_factor") if sim_info else None
     return res
+
+
+def executor_flags(args: argparse.Namespace) -> list[str]:
+    return [f for f, on in (("--no-collisions", args.no_collisions), ("--eager-collisions", args.eager_collisions),
+                            ("--no-arrival-tick", args.no_arrival_tick), ("--realtime", args.realtime)) if on]
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -208,6 +237,12 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--hz", type=float, default=200.0, help="executor rate")
     p.add_argument("--no-collisions", action="store_true",
                    help="diagnostic: the executor skips its collision check of each chunk (to size that stage)")
+    p.add_argument("--eager-collisions", action="store_true",
+                   help="A/B: the executor checks every knot of a chunk on arrival (default: the knots due soon)")
+    p.add_argument("--realtime", action="store_true",
+                   help="the executor node asks for SCHED_FIFO for its loop (its --realtime, on in launch/sim.toml)")
+    p.add_argument("--no-arrival-tick", action="store_true",
+                   help="A/B: a new chunk waits for the executor's next scheduled tick (default: one extra tick on arrival)")
     p.add_argument("--wake", choices=("views", "clock"), default="views",
                    help="policy node: step on a complete set of new views (views) or on the clock camera's frame")
     p.add_argument("--clock-camera", default="front", help="camera whose frames pace the policy with --wake clock")
@@ -249,6 +284,16 @@ def main(argv: list[str]) -> int:
     text = report.format_table(
         ["δ [frames]", "chunks", "reaction p50 ms", "reaction p99 ms", "capture→step p50", "step p50",
          "publish→cmd p50", "chunk interval p50", "cmd obs age p50", "cmd obs age p99"], rows)
+    text += f"\n\nexecutor node in the stack ({args.hz:.0f} Hz; period error = |actual - nominal period| of its scheduled ticks, ms):\n\n"
+    loop_rows = []
+    for r in runs:
+        lp = r["executor_loop"]
+        pe, knots = lp["period_error_ms"], lp["collision_knots_per_chunk"]
+        loop_rows.append([r["delta"], lp["scheduled_ticks"], f"{pe['median']:.3f}", f"{pe['p99']:.3f}", f"{pe['max']:.3f}",
+                          lp["overruns"], lp["arrival_ticks"], "" if knots is None else f"{knots:.1f}",
+                          lp["collision_truncations"], lp["chunks_refused"], r["node_cpu_percent"].get("executor", "")])
+    text += report.format_table(["δ [frames]", "ticks", "period err p50", "p99", "max", "overruns", "arrival ticks",
+                                 "checked knots / chunk", "plans cut", "chunks refused", "CPU % of a core"], loop_rows)
     text += "\n\nwhere a reaction goes (p50 per stage, ms; the stages' p50s need not add up to the reaction p50):\n\n"
     names = list(STAGES.values())
     text += report.format_table(["δ [frames]", *names, "publish→cmd", "reaction"], [
@@ -262,7 +307,8 @@ def main(argv: list[str]) -> int:
         "preset_overrides": overrides,
         "frames": args.frames, "cache": args.cache, "mode": args.mode, "policy_threads": args.threads, "policy_cpu": args.policy_cpu,
         "task": args.task, "image_size": args.image_size, "fps": args.fps, "executor_hz": args.hz,
-        "executor_collision_check": not args.no_collisions, "wake": args.wake, "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
+        "executor_collision_check": "off" if args.no_collisions else ("eager" if args.eager_collisions else "lazy"),
+        "executor_arrival_tick": not args.no_arrival_tick, "executor_realtime": args.realtime, "wake": args.wake, "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
         "loadavg_start": load_start, "loadavg_end": loadavg(), "wall_s": time.monotonic() - t_start,
         "runs": runs, "target": {"reaction_p50_ms": TARGET_P50_MS, "best_p50_ms": p50, "met": met},
     }
