@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Shell game, run 4: the run-3 models (scripts/exp_shell_game.sh, stage 2am) fine-tuned on demonstrations
+# recorded with noise injection (record --perturb-std, DART-style), so that the policy's own drift from
+# the ready pose before the release is something the data has shown, with the expert's labels pulling the
+# arms back. Same data, steps and settings for every T. CPU only, 1 torch thread per run.
+#  dt)  400 steps on 90 noisy demos: decision frames 9-14 20x as often, flow time ~ Beta(8, 1) (near pure noise,
+#       where the loss depends on the cue);
+#  dt2) 1000 steps on 240 noisy demos (the 90 + 150 more seeds): decision frames 5x, Beta(2, 1): the low-noise end
+#       of the flow is where the reach gets precise, and dt's probe lost the cup mid-reach (docs/results).
+# Usage: scripts/exp_shell_game_dart.sh [run3_dir] [run4_dir] [seed] [T...]
+set -euo pipefail
+RUNS3=${1:-/work/runs3}
+RUNS=${2:-/work/runs4}
+SEED=${3:-0}
+shift $(( $# > 3 ? 3 : $# )) || true
+TS=${*:-1 3 5}
+SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
+DS=$RUNS/sg_dart
+PY=${PY:-.venv/bin/python}
+PERTURB=${PERTURB:-0.03}       # [rad] executed joint offset std (the policy drifted ~0.01-0.05 rad in run 3)
+INIT=${INIT:-s2a_fm}           # run-3 stage to start from
+STEPS=${STEPS:-400}
+STEPS2=${STEPS2:-1000}
+EXTRA=${EXTRA:-}               # e.g. "--interval random --mask sample" (the paper's sampling)
+TAG=${TAG:-}
+export MUJOCO_GL=${MUJOCO_GL:-egl}
+MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
+mkdir -p "$RUNS"
+# 90 episodes without shuffles (seeds 0..), lossless x264 so training frames match live renders closely
+[ -f "$DS/meta/info.json" ] || $PY -m streampi.cli record --task shell_game --episodes 90 --out "$DS" --workers 2 \
+    --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
+    --perturb-std "$PERTURB" --perturb-gripper-std 0.003 > "$RUNS/record.log" 2>&1
+DS2=$RUNS/sg_dart240
+if [ ! -f "$DS2/meta/info.json" ] || [ "$(python3 -c "import json;print(json.load(open('$DS2/meta/info.json'))['total_episodes'])")" -lt 240 ]; then
+  [ -d "$DS2" ] || cp -r "$DS" "$DS2"
+  $PY -m streampi.cli record --task shell_game --episodes 240 --out "$DS2" --workers 2 --resume \
+      --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
+      --perturb-std "$PERTURB" --perturb-gripper-std 0.003 > "$RUNS/record240.log" 2>&1
+fi
+for T in $TS; do
+  (
+    OUT="$RUNS/dt${TAG}_t$T$SFX"
+    [ -f "$OUT/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS" --val-episodes 5 \
+        --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 8 \
+        --steps "$STEPS" --lr 3e-4 --warmup 10 --val-every 200 --save-every 100 --focus 9:15:20 \
+        --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$RUNS3/${INIT}_t$T$SFX/final" \
+        --out "$OUT" > "$OUT.log" 2>&1
+    OUT2="$RUNS/dt2${TAG}_t$T$SFX"
+    [ -f "$OUT2/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS2" --val-episodes 10 \
+        --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
+        --steps "$STEPS2" --lr 3e-4 --warmup 10 --val-every 250 --save-every 100 --focus 9:15:5 \
+        --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$OUT/final" \
+        --out "$OUT2" > "$OUT2.log" 2>&1
+  ) &
+done
+wait
