@@ -196,6 +196,51 @@ def decision_accuracy(checkpoint: str, dataset: str, frames: int, episodes: list
             "accuracy_after_release": float(np.mean(after)) if after else None, "by_swaps_offset": by_key}
 
 
+def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames: int = 45, options: dict | None = None) -> dict:
+    """Shell game memory probe on live frames: the expert drives, the policy only watches.
+
+    The episode runs as a recording does (expert chunks through the executor, noise injection of
+    ``perturb_std``); every 5 frames the policy steps on the same live observation and its chunk
+    counts as the cup whose expert chunk is nearest (L2, joints in rad), the references being the
+    same expert told that each cup is the answer. Unlike the closed loop, the policy's own errors
+    never feed back, so this separates remembering the cup from executing the reach. ``policy``:
+    anything with ``reset()`` and ``step(Observation) -> ActionChunk`` (a ``StreamPolicy``)."""
+    import copy
+
+    import numpy as np
+    import torch
+
+    import sim
+    from streampi.data.rollout import RolloutConfig, run_episode
+    from streampi.types import ActionChunk
+
+    env = sim.make("shell_game", seed=seeds[0], **{"level": "touch", "swaps": "none", **(options or {})})
+    hits: dict[int, list[bool]] = {}
+    episodes = []
+    for seed in seeds:
+        env.seed = seed
+        policy.reset()
+        torch.manual_seed(seed)
+        experts = [env.expert() for _ in range(3)]  # expert k believes cup k holds the ball
+        picks: dict[int, int] = {}
+
+        def source(obs):
+            chunk = policy.step(obs)
+            priv = env.privileged()
+            refs = [e.act({**copy.deepcopy(priv), "answer": k}, chunk.horizon) for k, e in enumerate(experts)]
+            if priv["phase"] == "decide":
+                picks[round(obs.timestamp * 30)] = int(np.argmin([np.linalg.norm(chunk.actions - r) for r in refs]))
+            return ActionChunk(actions=refs[env.answer].copy(), timestamp=obs.timestamp, source=f"expert:{env.name}")
+
+        run_episode(env, source, RolloutConfig(max_frames=max_frames, perturb_std=perturb_std), np.random.default_rng(seed))
+        for f, k in picks.items():
+            hits.setdefault(f, []).append(k == env.answer)
+        episodes.append({"seed": seed, "answer": int(env.answer), "picks": {str(f): k for f, k in sorted(picks.items())}})
+    env.close()
+    return {"perturb_std": perturb_std, "seeds": [seeds[0], seeds[-1]],
+            "accuracy_by_frame": {str(f): float(np.mean(v)) for f, v in sorted(hits.items())}, "episodes": episodes}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -217,13 +262,33 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--frames", type=int, required=True)
     a.add_argument("--episodes", default="all", help="'all' or a range a:b of episode indices")
     a.add_argument("--delta", type=int, default=5)
+    a.add_argument("--offsets", default="0,1,2,3,6", help="frames after the release, comma-separated")
+    sh = sub.add_parser("shadow-accuracy", help="shell game: which cup the policy would go for while the expert drives (live frames)")
+    sh.add_argument("--checkpoint", required=True)
+    sh.add_argument("--frames", type=int, required=True)
+    sh.add_argument("--cache", default="sliding", choices=["sliding", "tumbling"])
+    sh.add_argument("--episodes", type=int, default=30)
+    sh.add_argument("--seed", type=int, default=200000, help="first seed (default: neither training nor evaluation seeds)")
+    sh.add_argument("--perturb-std", type=float, default=0.03)
     args = ap.parse_args(argv)
+    if args.cmd == "shadow-accuracy":
+        import torch
+
+        torch.set_num_threads(1)
+        from streampi.evaluate import load_policy
+
+        policy = load_policy(args.checkpoint, frames=args.frames, cache=args.cache)
+        res = shadow_accuracy(policy, range(args.seed, args.seed + args.episodes), args.perturb_std)
+        res = {"checkpoint": args.checkpoint, "frames": args.frames, "cache": args.cache, **res}
+        print(json.dumps({k: v for k, v in res.items() if k != "episodes"}, indent=1))
+        return 0
     if args.cmd == "decision-accuracy":
         from streampi.data.lerobot import LeRobotDataset
 
         n = LeRobotDataset(args.dataset).num_episodes
         lo, hi = (0, n) if args.episodes == "all" else map(int, args.episodes.split(":"))
-        print(json.dumps(decision_accuracy(args.checkpoint, args.dataset, args.frames, list(range(lo, hi)), delta=args.delta), indent=1))
+        offsets = tuple(int(o) for o in args.offsets.split(","))
+        print(json.dumps(decision_accuracy(args.checkpoint, args.dataset, args.frames, list(range(lo, hi)), offsets, args.delta), indent=1))
         return 0
     if args.cmd == "decision-loss":
         from streampi.data.lerobot import LeRobotDataset

@@ -23,3 +23,39 @@ def test_probe_never_picks_a_slot_without_reference():
     pred = np.full((2, 4, 1), 5.0)  # far from both; slot 2 has no reference
     hits = nearest_reference_hits(pred, target, [(0, 0), (0, 0)], slot)
     assert hits[(0, 0)] == [False, True]
+
+
+class _ExpertPolicy:
+    """Stands in for a StreamPolicy: the privileged expert, told that ``cup`` (or the true cup) is the answer."""
+
+    def __init__(self, env_ref: list, cup: int | None):
+        self.env_ref, self.cup, self.expert = env_ref, cup, None
+
+    def reset(self):
+        self.expert = None
+
+    def step(self, obs):
+        from streampi.types import ActionChunk
+
+        env = self.env_ref[0]
+        self.expert = self.expert or env.expert()
+        priv = env.privileged()
+        cup = env.answer if self.cup is None else self.cup
+        return ActionChunk(actions=self.expert.act({**priv, "answer": cup}, 30), timestamp=obs.timestamp)
+
+
+def test_shadow_probe_scores_the_expert_fully_and_a_fixed_cup_by_its_share(monkeypatch):
+    import sim
+    from streampi import experiments
+
+    made = []
+    real_make = sim.make
+    monkeypatch.setattr(sim, "make", lambda *a, **kw: made.append(real_make(*a, **kw)) or made[-1])
+    seeds = range(200000, 200004)
+    full = experiments.shadow_accuracy(_ExpertPolicy(made, None), seeds, max_frames=25)
+    assert set(full["accuracy_by_frame"]) == {"15", "20"}  # requests after the release (frame 12)
+    assert all(a == 1.0 for a in full["accuracy_by_frame"].values())
+    made.clear()
+    fixed = experiments.shadow_accuracy(_ExpertPolicy(made, 0), seeds, max_frames=25)
+    share = np.mean([e["answer"] == 0 for e in fixed["episodes"]])
+    assert all(a == share for a in fixed["accuracy_by_frame"].values())
