@@ -23,6 +23,16 @@ def _label(r: dict) -> str:
     return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']}{jit}"
 
 
+def touch_split(result: dict) -> tuple[int, int] | None:
+    """Shell game: (episodes in which an arm touched any cup, of those the ones that touched only the
+    right one), separating motor failures (no touch) from wrong choices; None for other tasks."""
+    eps = result.get("episodes_detail") or []
+    if not eps or "touched" not in eps[0]:
+        return None
+    touched = [e for e in eps if any(e["touched"])]
+    return len(touched), sum(e["touched"][e["answer"]] and sum(e["touched"]) == 1 for e in touched)
+
+
 def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR) -> Path:
     import matplotlib
 
@@ -36,12 +46,15 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
         lo, hi = r["wilson95"]
         label = _label(r)
         per_swap = [f"{100 * r['by_swaps'][k]['rate']:.0f} % ({r['by_swaps'][k]['episodes']})" if k in r["by_swaps"] else "–" for k in swap_keys]
+        split = touch_split(r)
+        touch = f"{split[0]}/{r['episodes']}; right {split[1]}/{split[0]}" if split else "–"
         rows.append([label, f"{r['successes']}/{r['episodes']}", f"{100 * r['success_rate']:.1f} %", f"{100 * lo:.0f}–{100 * hi:.0f} %", *per_swap,
-                     f"{1000 * r['mean_policy_step_s']:.0f} ms"])
+                     touch, f"{1000 * r['mean_policy_step_s']:.0f} ms"])
         cells.append({"label": label, "command": r.get("command"), "successes": r["successes"], "episodes": r["episodes"],
                       "success_rate": r["success_rate"], "wilson95": r["wilson95"], "by_swaps": r["by_swaps"],
-                      "seeds": [r["config"]["seed"], r["config"]["seed"] + r["episodes"] - 1], "wall_s": r["wall_s"]})
-    headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "policy step"]
+                      "seeds": [r["config"]["seed"], r["config"]["seed"] + r["episodes"] - 1], "wall_s": r["wall_s"],
+                      "touched_any": split[0] if split else None, "touched_only_right": split[1] if split else None})
+    headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "touched a cup; only the right one", "policy step"]
     table = format_table(headers, rows)
 
     out_dir.mkdir(parents=True, exist_ok=True)
