@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import sys
 import threading
 import time
 
@@ -41,6 +42,9 @@ MANIFEST = Manifest(
 )
 STATE_STALE = 0.25  # [s] arm state older than this is reported (commands continue from the plan)
 ARRIVAL_TICK_MIN = 1e-3  # [s] no extra tick for a chunk when the next scheduled one is this close
+# [s] Python hands the GIL to a waiting thread after this long (default 5 ms): the control loop waits
+# for it whenever a Zenoh callback thread (chunks, 400 Hz arm states) holds it
+SWITCH_INTERVAL = 5e-4
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -196,6 +200,7 @@ def main(argv: list[str]) -> int:
     cfg = ExecutorConfig(control_hz=args.hz, merge=args.merge, watchdog_timeout=args.watchdog,
                          lookahead=args.lookahead, check_collisions=not args.no_collisions,
                          collision_eager=args.eager_collisions)
+    sys.setswitchinterval(SWITCH_INTERVAL)
     node = Node.from_args(MANIFEST, args)
     node.install_signal_handlers()
     if args.realtime:  # the loop runs on this (main) thread; Zenoh's threads keep the default policy

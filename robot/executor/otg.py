@@ -44,6 +44,12 @@ class ArmOTG:
         self.p = np.zeros(n)
         self.v = np.zeros(n)
         self.a = np.zeros(n)
+        # The longest fastest stop within the limits: from full speed while still accelerating (the
+        # stop extent grows with |v| and with a along v; a 3000-state sample never exceeded it). A
+        # state within the limits and this far from both position limits needs no ruckig stop check.
+        # Half of a tick's CPU was those checks; the executor node competes with the policy for cores.
+        _, reach = self.stop_extent(np.zeros(n), limits.velocity.copy(), limits.acceleration.copy())
+        self._far = 1.05 * reach + 1e-3
 
     def _input(self, interface: "ruckig.ControlInterface") -> "ruckig.InputParameter":
         inp = ruckig.InputParameter(self.dofs)
@@ -97,6 +103,10 @@ class ArmOTG:
         return lo, hi
 
     def _stop_safe(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> bool:
+        lim = self.limits
+        if ((p - lim.lower > self._far) & (lim.upper - p > self._far)
+                & (np.abs(v) <= lim.velocity) & (np.abs(a) <= lim.acceleration)).all():
+            return True
         if np.any(p < self.limits.lower) or np.any(p > self.limits.upper):
             return False
         lo, hi = self.stop_extent(p, v, a)

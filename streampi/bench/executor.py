@@ -1,8 +1,9 @@
 """``streampi bench executor``: ChunkExecutor compute time per tick and 200 Hz loop jitter.
 
 1. Compute: ticks as fast as possible while 30 Hz chunks (H=50) stream in every 0.1 s, in closed
-   loop with an ideal arm; per-tick and per-submit wall time (submit with and without the
-   collision check).
+   loop with an ideal arm; per-tick and per-submit wall time (submit without the collision check,
+   with it as it runs by default: the knots due within ``collision_lead``, and with
+   ``collision_eager``: every knot of the chunk).
 2. Real time: a fixed-rate loop doing real ticks, for each sleep strategy:
    ``sleep`` = time.sleep() until the deadline; ``sleep+spin`` = sleep until ``spin`` seconds
    before it, then busy-wait (the OS wakes a sleeper up to ~1 ms late; the spin absorbs that).
@@ -62,18 +63,23 @@ def compute_time(ticks: int, hz: float) -> dict:
         q = ex.tick(t, q)
         tick_s.append(time.perf_counter() - t0)
         tick_cpu.append(time.thread_time() - c0)  # CPU time: unaffected by preemption
-    # submit including the arm-arm / arm-table check (Pinocchio + coal, every 2nd knot)
-    ex_c = ChunkExecutor(ExecutorConfig(control_hz=hz))
-    ex_c.tick(0.0, _wave(0.0))
-    coll_s = []
-    for i in range(20):
-        c = _chunk(0.0)
-        t0 = time.perf_counter()
-        ex_c.submit(c, now=0.0)
-        coll_s.append(time.perf_counter() - t0)
-    assert ex.counters["accepted"] == len(submit_s) and ex_c.counters["accepted"] == len(coll_s), (ex.counters, ex_c.counters)
-    return {"tick": _pct(tick_s), "tick_cpu": _pct(tick_cpu), "submit": _pct(submit_s), "submit_with_collision_check": _pct(coll_s),
-            "collision_check": ex_c.status()["collision_check"]}
+    assert ex.counters["accepted"] == len(submit_s), ex.counters
+    out = {"tick": _pct(tick_s), "tick_cpu": _pct(tick_cpu), "submit": _pct(submit_s)}
+    # submit including the arm-arm / arm-table check (Pinocchio + coal): default, then every knot
+    for key, eager in (("submit_with_collision_check", False), ("submit_with_eager_collision_check", True)):
+        ex_c = ChunkExecutor(ExecutorConfig(control_hz=hz, collision_eager=eager))
+        ex_c.tick(0.0, _wave(0.0))
+        coll_s = []
+        for i in range(20):
+            c = _chunk(0.0)
+            t0 = time.perf_counter()
+            ex_c.submit(c, now=0.0)
+            coll_s.append(time.perf_counter() - t0)
+        assert ex_c.counters["accepted"] == len(coll_s), ex_c.counters
+        out[key] = _pct(coll_s)
+        out[key.replace("submit_with_", "knots_in_")] = ex_c.counters["collision_knots_checked"] / len(coll_s)
+        out["collision_check"] = ex_c.status()["collision_check"]
+    return out
 
 
 def realtime_loop(seconds: float, hz: float, strategy: str, spin: float) -> dict:
@@ -133,12 +139,17 @@ def main(argv: list[str]) -> int:
             for lp in (realtime_loop(args.seconds, args.hz, s, args.spin) for s in ("sleep", "sleep+spin")):
                 loops.append({**lp, "scheduler": sched})
     load = os.getloadavg()
+    def row(name: str, key: str, note: str) -> list[str]:
+        return [name, f"{comp[key]['p50_ms']:.3f}", f"{comp[key]['p99_ms']:.3f}", f"{comp[key]['max_ms']:.3f}", note]
+
     rows = [
-        ["tick compute", f"{comp['tick']['p50_ms']:.3f}", f"{comp['tick']['p99_ms']:.3f}", f"{comp['tick']['max_ms']:.3f}", "wall"],
-        ["tick CPU time", f"{comp['tick_cpu']['p50_ms']:.3f}", f"{comp['tick_cpu']['p99_ms']:.3f}", f"{comp['tick_cpu']['max_ms']:.3f}", "thread_time"],
-        ["submit (H=50)", f"{comp['submit']['p50_ms']:.3f}", f"{comp['submit']['p99_ms']:.3f}", f"{comp['submit']['max_ms']:.3f}", ""],
-        ["submit + collision check", f"{comp['submit_with_collision_check']['p50_ms']:.3f}",
-         f"{comp['submit_with_collision_check']['p99_ms']:.3f}", f"{comp['submit_with_collision_check']['max_ms']:.3f}", ""],
+        row("tick compute", "tick", "wall"),
+        row("tick CPU time", "tick_cpu", "thread_time"),
+        row("submit (H=50)", "submit", ""),
+        row("submit + collision check (default)", "submit_with_collision_check",
+            f"{comp['knots_in_collision_check']:.0f} knots checked in submit"),
+        row("submit + collision check (eager)", "submit_with_eager_collision_check",
+            f"{comp['knots_in_eager_collision_check']:.0f} knots checked in submit"),
     ]
     for lp in loops:
         pe = lp["period_error"]
