@@ -87,7 +87,7 @@ def test_e2e_smoke_run_writes_every_field(tmp_path):
     (run,) = doc["runs"]
     for key in ("reaction_ms", "capture_to_step_start_ms", "step_ms", "publish_to_first_command_ms",
                 "command_obs_age_ms", "chunk_interval_ms", "newer_frames_at_step_start", "chunks", "commands",
-                "delta", "startup_s", "node_cpu_percent", "sim_status", "policy_status", "executor_status", "sim_real_time_factor",
+                "delta", "startup_s", "node_cpu_percent", "probe_cpu_percent", "sim_status", "policy_status", "executor_status", "sim_real_time_factor",
                 "stages_ms"):
         assert key in run, key
     assert set(e2e.STAGES.values()) <= set(run["stages_ms"])

@@ -197,9 +197,9 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
             raise RuntimeError(f"no executor command from a policy chunk within {args.startup} s:\n{stack.logs()}")
         startup = time.monotonic() - started
         time.sleep(args.settle)
-        cpu0, t0 = node_cpu(stack), time.monotonic()
+        cpu0, probe0, t0 = node_cpu(stack), time.process_time(), time.monotonic()
         time.sleep(args.duration)
-        cpu1, t1 = node_cpu(stack), time.monotonic()
+        cpu1, probe1, t1 = node_cpu(stack), time.process_time(), time.monotonic()
         time.sleep(0.3)
         res = analyse(probe.arrivals("chunk"), probe.messages("arm_command"), probe.messages("image"), t0, t1)
         res.update(delta=delta, startup_s=startup, duration_s=t1 - t0)
@@ -207,6 +207,8 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
         # share of one core each node used while measured: where the 2 shared cores went
         res["node_cpu_percent"] = {n: round((cpu1[n] - cpu0[n]) / (t1 - t0) * 100, 1)
                                    for n in cpu0 if cpu0[n] is not None and cpu1.get(n) is not None}
+        # this process (the probe recording commands, chunks, front frames, statuses) uses the cores too
+        res["probe_cpu_percent"] = round((probe1 - probe0) / (t1 - t0) * 100, 1)
         for node in ("sim", "policy", "executor"):
             st = probe.status_of(node)
             res[f"{node}_status"] = {"state": st.state, "counters": dict(st.counters)} if st else None
