@@ -293,7 +293,7 @@ def main(argv: list[str]) -> int:
         pe, knots = lp["period_error_ms"], lp["collision_knots_per_chunk"]
         loop_rows.append([r["delta"], lp["scheduled_ticks"], f"{pe['median']:.3f}", f"{pe['p99']:.3f}", f"{pe['max']:.3f}",
                           lp["overruns"], lp["arrival_ticks"], "" if knots is None else f"{knots:.1f}",
-                          lp["collision_truncations"], lp["chunks_refused"], r["node_cpu_percent"].get("executor", "")])
+                          lp["collision_truncations"], lp["chunks_refused"], f"{r['node_cpu_percent'].get('executor', float('nan')):.1f}"])
     text += report.format_table(["δ [frames]", "ticks", "period err p50", "p99", "max", "overruns", "arrival ticks",
                                  "checked knots / chunk", "plans cut", "chunks refused", "CPU % of a core"], loop_rows)
     text += "\n\nwhere a reaction goes (p50 per stage, ms; the stages' p50s need not add up to the reaction p50):\n\n"

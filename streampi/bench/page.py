@@ -125,7 +125,7 @@ def e2e_notes(doc: dict) -> list[str]:
         out.append(line)
         if not t["met"]:
             out += ["", "Where the time goes (p50 per δ): capture → step start (waiting for the step, frame transport) + "
-                    "policy step + publish → first command (chunk transport, executor submit, next 200 Hz tick):", ""]
+                    "policy step + publish → first command (chunk transport, executor submit, its first tick):", ""]
             for r in doc.get("runs", []):
                 out.append(f"- δ={r['delta']}: {r['capture_to_step_start_ms']['median']:.1f} + {r['step_ms']['median']:.1f} + "
                            f"{r['publish_to_first_command_ms']['median']:.1f} ms; sim real-time factor "
