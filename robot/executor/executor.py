@@ -133,7 +133,8 @@ class ChunkExecutor:
                 if self._estop_reason is not None:  # latched while we were validating
                     raise ChunkRejected("estop", f"e-stop latched ({self._estop_reason})")
                 t_merge = times[0] if now is None else now
-                plan = self._merge(times, actions, t_merge, dt)
+                new = Plan(times, actions)
+                plan = self._merge(new, t_merge, dt)
                 n = len(plan.times)
                 if not self.cfg.collision_eager:  # and through the cross-fade: there the chunk takes over
                     fade = int(np.searchsorted(plan.times, t_merge, side="left")) + self.cfg.crossfade_steps + 1
@@ -144,7 +145,7 @@ class ChunkExecutor:
             except ChunkRejected as e:
                 self._refuse(e)
                 return False
-            self._accept(chunk, plan, Plan(times, actions), n, ts, dt, now, horizon)
+            self._accept(chunk, plan, new, n, ts, dt, now, horizon)
         return True
 
     def _refuse(self, e: ChunkRejected) -> None:
@@ -152,10 +153,10 @@ class ChunkExecutor:
         self._last_reject = str(e)
         log.warning("chunk refused: %s", e)
 
-    def _merge(self, times: np.ndarray, actions: np.ndarray, t_merge: float, dt: float) -> Plan:
+    def _merge(self, new: Plan, t_merge: float, dt: float) -> Plan:
         """The new chunk merged with the plan in use (all of its knots, checked or not: the merged
         knots are what gets checked), clamped into the target box."""
-        new = Plan(times, actions)
+        times, actions = new.times, new.points
         if self.cfg.merge == "latest":
             plan = merge_latest(times, actions)
         elif self.cfg.merge == "linear":
