@@ -64,7 +64,7 @@ def test_collision_answers_do_not_depend_on_what_was_checked_before():
 
 
 def test_late_colliding_knots_are_never_commanded_the_arm_holds_at_the_last_safe_knot(checker):
-    ex = ChunkExecutor(ExecutorConfig(merge="latest", watchdog_timeout=5.0), kinematics=checker)
+    ex = ChunkExecutor(ExecutorConfig(merge="latest"), kinematics=checker)
     rec = Recorder(ex)
     rec.tick(0.0, HOME)
     actions = _toward(_inward(), 60)
