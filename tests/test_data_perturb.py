@@ -31,3 +31,24 @@ def test_perturbation_scale_separates_grippers():
     assert scale.shape == (14,)
     assert scale[6] == scale[13] == 0.002
     assert np.all(np.delete(scale, [6, 13]) == 0.03)
+
+
+def test_driver_moves_the_arms_and_the_expert_labels():
+    import sim
+    from streampi.data.record import expert_source
+    from streampi.data.rollout import run_episode
+    from streampi.types import ActionChunk
+
+    q0 = ready_q14()
+    env = sim.make("shell_game", seed=3, image_size=32, level="touch", swaps="none")
+    try:
+        def hold(obs):  # a "policy" that never reaches
+            return ActionChunk(actions=np.tile(q0, (30, 1)).astype(np.float32), timestamp=obs.timestamp)
+
+        res = run_episode(env, expert_source(env, 30), RolloutConfig(max_frames=40, stop_on_success=False), record=True, driver=hold)
+        states, labels = np.stack(res.states), np.stack(res.actions)
+        assert np.abs(states - q0).max() < 1e-3  # the driver held the arms ...
+        assert np.abs(labels[-1] - q0).max() > 0.1  # ... while the expert's labels reach for the cup
+        assert not res.success
+    finally:
+        env.close()

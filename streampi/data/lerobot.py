@@ -318,7 +318,10 @@ class LeRobotWriter:
     def _write_meta(self) -> None:
         meta = self.root / "meta"
         _atomic_write_table(meta / "tasks.parquet", _tasks_table(self._tasks))
-        _atomic_write_table(self.root / EPISODES_PATH, pa.Table.from_pylist(self._episodes))
+        # every key of every row: from_pylist alone takes the columns of the first row and would drop
+        # a metadata field that only later (e.g. resumed) episodes carry
+        keys = list(dict.fromkeys(k for row in self._episodes for k in row))
+        _atomic_write_table(self.root / EPISODES_PATH, pa.Table.from_pylist([{k: row.get(k) for k in keys} for row in self._episodes]))
         stats: dict[str, Any] = {
             "observation.state": _vector_stats(np.concatenate(self._state)),
             "action": _vector_stats(np.concatenate(self._action)),

@@ -33,6 +33,33 @@ class RecordJob:
     horizon: int = 30
     instruction: str | None = None  # recorded task string (default: the env's instruction)
     keep_failed: bool = False  # also keep episodes the expert did not finish (tests, debugging)
+    driver: "DriverSpec | None" = None  # a trained policy moves the arms, the expert labels (DAgger)
+
+
+@dataclass(frozen=True)
+class DriverSpec:
+    """A checkpoint that drives the arms while the expert's chunks are recorded as labels."""
+
+    checkpoint: str
+    frames: int = 5
+    cache: str = "sliding"
+
+
+_DRIVERS: dict = {}  # DriverSpec -> StreamPolicy, one per worker process
+
+
+def driver_source(spec: DriverSpec, seed: int):
+    """The policy of ``spec`` as a chunk source, reset and seeded for episode ``seed``."""
+    import torch
+
+    from streampi.evaluate import load_policy
+
+    if spec not in _DRIVERS:
+        _DRIVERS[spec] = load_policy(spec.checkpoint, frames=spec.frames, cache=spec.cache)
+    policy = _DRIVERS[spec]
+    policy.reset()
+    torch.manual_seed(seed)  # the flow-matching noise of this episode
+    return policy.step
 
 
 def expert_source(env, horizon: int):
@@ -68,16 +95,18 @@ def record_one(job: RecordJob) -> tuple[int, Episode | None, dict]:
     try:
         t = time.perf_counter()
         rollout = RolloutConfig(**{**asdict(job.rollout), "max_frames": job.rollout.max_frames or env.max_steps})
-        res = run_episode(env, expert_source(env, job.horizon), rollout, np.random.default_rng(job.seed), record=True)
+        driver = driver_source(job.driver, job.seed) if job.driver else None
+        res = run_episode(env, expert_source(env, job.horizon), rollout, np.random.default_rng(job.seed), record=True, driver=driver)
         stats = {"seconds": time.perf_counter() - t, "frames": res.frames, "success": res.success, "rejected": res.rejected}
-        if not res.success and not job.keep_failed:
+        if not res.success and not job.keep_failed and job.driver is None:  # a driven episode's labels are the expert's either way
             return job.seed, None, stats
         ep = Episode(
             images={cam: np.stack(frames) for cam, frames in res.images.items()},
             state=np.stack(res.states),
             action=np.stack(res.actions),
             task=job.instruction or env.instruction,
-            extra={"seed": job.seed, "success": bool(res.success), "perturb_std": job.rollout.perturb_std, **episode_info(env)},
+            extra={"seed": job.seed, "success": bool(res.success), "perturb_std": job.rollout.perturb_std,
+                   "driver": job.driver.checkpoint if job.driver else "expert", **episode_info(env)},
         )
         return job.seed, ep, stats
     finally:
@@ -92,7 +121,8 @@ def _init_worker() -> None:
 
 def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, image_size: int = 96, options: dict | None = None,
            rollout: RolloutConfig | None = None, codec: str = "libsvtav1", resume: bool = False, instruction: str | None = None,
-           max_attempts: int | None = None, progress: bool = True, keep_failed: bool = False, crf: int = 30) -> dict:
+           max_attempts: int | None = None, progress: bool = True, keep_failed: bool = False, crf: int = 30,
+           driver: DriverSpec | None = None) -> dict:
     """Record ``episodes`` successful expert episodes (seeds ``seed, seed+1, ...``) into ``out``."""
     rollout = rollout or RolloutConfig(max_frames=0, stop_on_success=False)
     writer = LeRobotWriter(out, image_shape=(image_size, image_size), codec=codec, crf=crf, resume=resume)
@@ -101,7 +131,7 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
     max_attempts = max_attempts or 2 * episodes + 10
     seeds = (s for s in range(seed, seed + max_attempts) if s not in done_seeds)
     opts = tuple(sorted((options or {}).items()))
-    jobs = (RecordJob(task, s, image_size, opts, rollout, instruction=instruction, keep_failed=keep_failed) for s in seeds)
+    jobs = (RecordJob(task, s, image_size, opts, rollout, instruction=instruction, keep_failed=keep_failed, driver=driver) for s in seeds)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -128,7 +158,7 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
             bar.close()
     summary = {"task": task, "episodes": writer.num_episodes, "frames": writer.num_frames, "failed_seeds": failed,
                "wall_s": round(time.time() - t0, 1), "sim_s": round(sim_seconds, 1), "out": out, "options": dict(opts),
-               "perturb_std": rollout.perturb_std}
+               "perturb_std": rollout.perturb_std, "driver": driver.checkpoint if driver else None}
     if writer.num_episodes < episodes:
         print(f"warning: only {writer.num_episodes} of {episodes} episodes succeeded within {max_attempts} seeds", file=sys.stderr)
     return summary
@@ -149,6 +179,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="noise injection: the arms execute the expert's chunks plus a slow random joint offset of this std [rad] "
                          "while the labels stay the expert's (DART-style; 0 = off)")
     ap.add_argument("--perturb-gripper-std", type=float, default=0.002, help="the same for the grippers [m]")
+    ap.add_argument("--driver", metavar="CHECKPOINT", default=None,
+                    help="DAgger: this policy moves the arms, the expert's chunks are recorded as labels (episodes kept whatever the outcome)")
+    ap.add_argument("--driver-frames", type=int, default=5)
+    ap.add_argument("--driver-cache", default="sliding", choices=["sliding", "tumbling"])
     ap.add_argument("--codec", default="libsvtav1", choices=["libsvtav1", "libx264"])
     ap.add_argument("--crf", type=int, default=30, help="video quality (lower = closer to the rendered frames; 0 = lossless luma with x264)")
     ap.add_argument("--instruction", default=None, help="task string stored in the dataset (default: the env's instruction)")
@@ -158,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     rollout = RolloutConfig(max_frames=0, interval=args.interval, executor=not args.no_executor, stop_on_success=False,
                             perturb_std=args.perturb_std, perturb_gripper_std=args.perturb_gripper_std)
     summary = record(args.task, args.episodes, args.out, args.workers, args.seed, args.image_size, options, rollout,
-                     args.codec, args.resume, args.instruction, crf=args.crf)
+                     args.codec, args.resume, args.instruction, crf=args.crf,
+                     driver=DriverSpec(args.driver, args.driver_frames, args.driver_cache) if args.driver else None)
     print(summary)
     return 0 if summary["episodes"] >= args.episodes else 1

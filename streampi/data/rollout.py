@@ -11,6 +11,10 @@ slowly varying joint offset while the recorded label stays the source's own chun
 policy never holds a pose exactly; demonstrations that only ever show the exact pose teach it to
 read its own small drift as a decision. With the offsets the data shows the expert's labels
 pulling the arms back from poses it never commanded.
+
+A ``driver`` (DAgger-style, for recording): the arms execute the driver's chunks (a trained
+policy's) while the labels still come from ``source`` (the expert), so the data covers the states
+the policy itself reaches, each labelled with what the expert would do there.
 """
 from __future__ import annotations
 
@@ -64,8 +68,10 @@ def perturbation_scale(cfg: RolloutConfig) -> np.ndarray:
     return scale
 
 
-def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Generator | None = None, record: bool = False) -> RolloutResult:
-    """Run one episode from ``env.reset()``. ``record`` keeps every frame's images/state/label."""
+def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Generator | None = None, record: bool = False,
+                driver: ChunkSource | None = None) -> RolloutResult:
+    """Run one episode from ``env.reset()``. ``record`` keeps every frame's images/state/label;
+    ``driver`` moves the arms instead of ``source``, whose chunks stay the labels (see the module doc)."""
     import time
 
     rng = rng or np.random.default_rng(0)
@@ -97,11 +103,15 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
             if cfg.clip_to_limits:
                 chunk.actions = np.clip(chunk.actions, _LOWER, _UPPER).astype(np.float32)
             executed = chunk
+            if driver is not None:
+                executed = driver(obs)
+                if cfg.clip_to_limits:
+                    executed.actions = np.clip(executed.actions, _LOWER, _UPPER).astype(np.float32)
             if scale is not None:
                 rho = cfg.perturb_corr
                 offset = rho * offset + np.sqrt(1 - rho * rho) * scale * rng.standard_normal(len(scale))
-                noisy = np.clip(chunk.actions + offset, _LOWER, _UPPER).astype(np.float32)
-                executed = replace(chunk, actions=noisy)
+                noisy = np.clip(executed.actions + offset, _LOWER, _UPPER).astype(np.float32)
+                executed = replace(executed, actions=noisy)
             if executor is not None and not executor.submit(executed, now=sim.time):
                 result.rejected += 1
             step = cfg.interval if cfg.jitter is None else int(rng.integers(cfg.jitter[0], cfg.jitter[1] + 1))
@@ -113,7 +123,7 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
             result.states.append(np.asarray(obs.state, np.float32))
             result.actions.append(np.asarray(label, np.float32))
         if executor is None:
-            obs = env.step(executed.actions[min(f - chunk_start, chunk.horizon - 1)])
+            obs = env.step(executed.actions[min(f - chunk_start, executed.horizon - 1)])
         else:
             frame_end = t0 + (f + 1) / CONTROL_HZ
             while sim.time < frame_end - 1e-9:
