@@ -7,6 +7,10 @@
 #       where the loss depends on the cue);
 #  dt2) 1000 steps on 240 noisy demos (the 90 + 150 more seeds): decision frames 5x, Beta(2, 1): the low-noise end
 #       of the flow is where the reach gets precise, and dt's probe lost the cup mid-reach (docs/results).
+#  dg)  DAgger: 120 episodes in which dt2's T=5 model moves the arms and the expert labels (record --driver),
+#       added to the 240; 600 steps from dt2 for every T on the same 360 episodes (the closed loop changed its
+#       mind mid-reach, in states the demonstrations never visit);
+#  dg2) DAgger again: 120 episodes driven by dg's T=5 model (seeds 2000..), 480 episodes, 600 steps from dg.
 # Usage: scripts/exp_shell_game_dart.sh [run3_dir] [run4_dir] [seed] [T...]
 set -euo pipefail
 RUNS3=${1:-/work/runs3}
@@ -21,6 +25,7 @@ PERTURB=${PERTURB:-0.03}       # [rad] executed joint offset std (the policy dri
 INIT=${INIT:-s2a_fm}           # run-3 stage to start from
 STEPS=${STEPS:-400}
 STEPS2=${STEPS2:-1000}
+STEPS3=${STEPS3:-600}
 EXTRA=${EXTRA:-}               # e.g. "--interval random --mask sample" (the paper's sampling)
 TAG=${TAG:-}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
@@ -51,6 +56,42 @@ for T in $TS; do
         --steps "$STEPS2" --lr 3e-4 --warmup 10 --val-every 250 --save-every 100 --focus 9:15:5 \
         --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$OUT/final" \
         --out "$OUT2" > "$OUT2.log" 2>&1
+  ) &
+done
+wait
+DS3=$RUNS/sg_dagger
+if [ -f "$RUNS/dt2${TAG}_t5$SFX/final/model.safetensors" ] && [ ! -f "$DS3/.done" ]; then
+  [ -d "$DS3" ] || cp -r "$DS2" "$DS3"
+  $PY -m streampi.cli record --task shell_game --episodes 360 --out "$DS3" --workers 2 --seed 1000 --resume \
+      --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
+      --driver "$RUNS/dt2${TAG}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_dagger.log" 2>&1 && touch "$DS3/.done"
+fi
+for T in $TS; do
+  (
+    OUT3="$RUNS/dg${TAG}_t$T$SFX"
+    [ -f "$OUT3/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS3" --val-episodes 10 \
+        --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
+        --steps "$STEPS3" --lr 3e-4 --warmup 10 --val-every 300 --save-every 100 --focus 9:15:3 \
+        --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$RUNS/dt2${TAG}_t$T$SFX/final" \
+        --out "$OUT3" > "$OUT3.log" 2>&1
+  ) &
+done
+wait
+DS4=$RUNS/sg_dagger2
+if [ -f "$RUNS/dg${TAG}_t5$SFX/final/model.safetensors" ] && [ ! -f "$DS4/.done" ]; then
+  [ -d "$DS4" ] || { cp -r "$DS3" "$DS4"; rm -f "$DS4/.done"; }
+  $PY -m streampi.cli record --task shell_game --episodes 480 --out "$DS4" --workers 2 --seed 2000 --resume \
+      --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
+      --driver "$RUNS/dg${TAG}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_dagger2.log" 2>&1 && touch "$DS4/.done"
+fi
+for T in $TS; do
+  (
+    OUT4="$RUNS/dg2${TAG}_t$T$SFX"
+    [ -f "$OUT4/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS4" --val-episodes 10 \
+        --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
+        --steps "$STEPS3" --lr 3e-4 --warmup 10 --val-every 300 --save-every 100 --focus 9:15:3 \
+        --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$RUNS/dg${TAG}_t$T$SFX/final" \
+        --out "$OUT4" > "$OUT4.log" 2>&1
   ) &
 done
 wait

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Evaluate the shell-game checkpoints of scripts/exp_shell_game.sh (stage 2b) in the simulator.
+# Evaluate the shell-game checkpoints of scripts/exp_shell_game.sh / exp_shell_game_dart.sh ($STAGE) in the simulator.
 # Evaluation seeds 100000.. (recording used 0..119); touch level, swap set $SWAPS; the policy runs every
 # 5 frames, the ChunkExecutor at 200 Hz in between.
 # Usage: scripts/exp_shell_game_eval.sh [run_dir] [episodes] [workers] [cells...]
 #   cells: t1 (T=1 model at T=1), t3 (T=3 model, sliding), t5s / t5t (T=5 model, sliding / tumbling cache),
-#          t5x1 / t5x3 (T=5 model run at T=1 / 3: cross-stream), t5j (T=5 sliding, interval jitter U{3..7});
+#          t5x1 / t5x3 / t5x8 / t5x10 (T=5 model run at T=1 / 3 / 8 / 10: cross-stream), t5j (T=5 sliding, interval jitter U{3..7});
 #          a cell name may carry a run tag after a colon (t5s:_causal evaluates s2b_causal_t5)
 set -euo pipefail
 RUNS=${1:-/work/runs3}
@@ -28,6 +28,8 @@ for spec in $CELLS; do
     t5t)  args="--checkpoint $(ck 5) --frames 5 --cache tumbling" ;;
     t5x1) args="--checkpoint $(ck 5) --frames 1 --cache tumbling" ;;
     t5x3) args="--checkpoint $(ck 5) --frames 3 --cache sliding" ;;
+    t5x8) args="--checkpoint $(ck 5) --frames 8 --cache sliding" ;;
+    t5x10) args="--checkpoint $(ck 5) --frames 10 --cache sliding" ;;
     t5j)  args="--checkpoint $(ck 5) --frames 5 --cache sliding --jitter" ;;
     *) echo "unknown cell $cell" >&2; exit 2 ;;
   esac
