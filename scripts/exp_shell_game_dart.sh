@@ -10,7 +10,8 @@
 #  dg)  DAgger: 120 episodes in which dt2's T=5 model moves the arms and the expert labels (record --driver),
 #       added to the 240; 600 steps from dt2 for every T on the same 360 episodes (the closed loop changed its
 #       mind mid-reach, in states the demonstrations never visit);
-#  dg2) DAgger again: 120 episodes driven by dg's T=5 model (seeds 2000..), 480 episodes, 600 steps from dg.
+#  dg2, dg3, ...) DAgger again ($ROUNDS rounds in all): 120 episodes driven by the previous stage's T=5 model
+#       (seeds 1000k..), 600 steps from the previous stage.
 # Usage: scripts/exp_shell_game_dart.sh [run3_dir] [run4_dir] [seed] [T...]
 set -euo pipefail
 RUNS3=${1:-/work/runs3}
@@ -26,6 +27,7 @@ INIT=${INIT:-s2a_fm}           # run-3 stage to start from
 STEPS=${STEPS:-400}
 STEPS2=${STEPS2:-1000}
 STEPS3=${STEPS3:-600}
+ROUNDS=${ROUNDS:-2}            # DAgger rounds (the committed results: see docs/results/shell_game_run4.md)
 EXTRA=${EXTRA:-}               # e.g. "--interval random --mask sample" (the paper's sampling)
 TAG=${TAG:-}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
@@ -59,39 +61,29 @@ for T in $TS; do
   ) &
 done
 wait
-DS3=$RUNS/sg_dagger
-if [ -f "$RUNS/dt2${TAG}_t5$SFX/final/model.safetensors" ] && [ ! -f "$DS3/.done" ]; then
-  [ -d "$DS3" ] || cp -r "$DS2" "$DS3"
-  $PY -m streampi.cli record --task shell_game --episodes 360 --out "$DS3" --workers 2 --seed 1000 --resume \
-      --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
-      --driver "$RUNS/dt2${TAG}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_dagger.log" 2>&1 && touch "$DS3/.done"
-fi
-for T in $TS; do
-  (
-    OUT3="$RUNS/dg${TAG}_t$T$SFX"
-    [ -f "$OUT3/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS3" --val-episodes 10 \
-        --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
-        --steps "$STEPS3" --lr 3e-4 --warmup 10 --val-every 300 --save-every 100 --focus 9:15:3 \
-        --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$RUNS/dt2${TAG}_t$T$SFX/final" \
-        --out "$OUT3" > "$OUT3.log" 2>&1
-  ) &
+# DAgger rounds k = 1..$ROUNDS: 120 episodes (seeds 1000k..) driven by the previous stage's T=5 model and
+# labelled by the expert, added to the previous data; 600 steps from the previous stage for every T.
+PREV=dt2; PREV_DS=$DS2
+for K in $(seq 1 "$ROUNDS"); do
+  NAME=$([ "$K" = 1 ] && echo dg || echo "dg$K")
+  DSK=$RUNS/$([ "$K" = 1 ] && echo sg_dagger || echo "sg_dagger$K")
+  if [ ! -f "$DSK/.done" ]; then
+    [ -f "$RUNS/$PREV${TAG}_t5$SFX/final/model.safetensors" ] || { echo "DAgger round $K needs $PREV's T=5 model" >&2; exit 1; }
+    [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
+    $PY -m streampi.cli record --task shell_game --episodes $((240 + 120 * K)) --out "$DSK" --workers 2 --seed $((1000 * K)) --resume \
+        --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
+        --driver "$RUNS/$PREV${TAG}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_$NAME.log" 2>&1 && touch "$DSK/.done"
+  fi
+  for T in $TS; do
+    (
+      OUTK="$RUNS/$NAME${TAG}_t$T$SFX"
+      [ -f "$OUTK/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DSK" --val-episodes 10 \
+          --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
+          --steps "$STEPS3" --lr 3e-4 --warmup 10 --val-every 300 --save-every 100 --focus 9:15:3 \
+          --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$RUNS/$PREV${TAG}_t$T$SFX/final" \
+          --out "$OUTK" > "$OUTK.log" 2>&1
+    ) &
+  done
+  wait
+  PREV=$NAME; PREV_DS=$DSK
 done
-wait
-DS4=$RUNS/sg_dagger2
-if [ -f "$RUNS/dg${TAG}_t5$SFX/final/model.safetensors" ] && [ ! -f "$DS4/.done" ]; then
-  [ -d "$DS4" ] || { cp -r "$DS3" "$DS4"; rm -f "$DS4/.done"; }
-  $PY -m streampi.cli record --task shell_game --episodes 480 --out "$DS4" --workers 2 --seed 2000 --resume \
-      --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
-      --driver "$RUNS/dg${TAG}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_dagger2.log" 2>&1 && touch "$DS4/.done"
-fi
-for T in $TS; do
-  (
-    OUT4="$RUNS/dg2${TAG}_t$T$SFX"
-    [ -f "$OUT4/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS4" --val-episodes 10 \
-        --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
-        --steps "$STEPS3" --lr 3e-4 --warmup 10 --val-every 300 --save-every 100 --focus 9:15:3 \
-        --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$RUNS/dg${TAG}_t$T$SFX/final" \
-        --out "$OUT4" > "$OUT4.log" 2>&1
-  ) &
-done
-wait
