@@ -33,6 +33,13 @@ TAG=${TAG:-}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
 mkdir -p "$RUNS"
+# finetune OUT INIT DATASET STEPS TIME_ALPHA FOCUS VAL_EPISODES VAL_EVERY: one stage for one T (settings common to all stages)
+finetune() {
+  [ -f "$1/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$3" --val-episodes "$7" \
+      --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha "$5" \
+      --steps "$4" --lr 3e-4 --warmup 10 --val-every "$8" --save-every 100 --focus "$6" \
+      --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$2" --out "$1" > "$1.log" 2>&1
+}
 # 90 episodes without shuffles (seeds 0..), lossless x264 so training frames match live renders closely
 [ -f "$DS/meta/info.json" ] || $PY -m streampi.cli record --task shell_game --episodes 90 --out "$DS" --workers 2 \
     --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
@@ -46,18 +53,8 @@ if [ ! -f "$DS2/meta/info.json" ] || [ "$(python3 -c "import json;print(json.loa
 fi
 for T in $TS; do
   (
-    OUT="$RUNS/dt${TAG}_t$T$SFX"
-    [ -f "$OUT/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS" --val-episodes 5 \
-        --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 8 \
-        --steps "$STEPS" --lr 3e-4 --warmup 10 --val-every 200 --save-every 100 --focus 9:15:20 \
-        --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$RUNS3/${INIT}_t$T$SFX/final" \
-        --out "$OUT" > "$OUT.log" 2>&1
-    OUT2="$RUNS/dt2${TAG}_t$T$SFX"
-    [ -f "$OUT2/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS2" --val-episodes 10 \
-        --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
-        --steps "$STEPS2" --lr 3e-4 --warmup 10 --val-every 250 --save-every 100 --focus 9:15:5 \
-        --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$OUT/final" \
-        --out "$OUT2" > "$OUT2.log" 2>&1
+    finetune "$RUNS/dt${TAG}_t$T$SFX" "$RUNS3/${INIT}_t$T$SFX/final" "$DS" "$STEPS" 8 9:15:20 5 200
+    finetune "$RUNS/dt2${TAG}_t$T$SFX" "$RUNS/dt${TAG}_t$T$SFX/final" "$DS2" "$STEPS2" 2 9:15:5 10 250
   ) &
 done
 wait
@@ -75,14 +72,7 @@ for K in $(seq 1 "$ROUNDS"); do
         --driver "$RUNS/$PREV${TAG}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_$NAME.log" 2>&1 && touch "$DSK/.done"
   fi
   for T in $TS; do
-    (
-      OUTK="$RUNS/$NAME${TAG}_t$T$SFX"
-      [ -f "$OUTK/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DSK" --val-episodes 10 \
-          --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
-          --steps "$STEPS3" --lr 3e-4 --warmup 10 --val-every 300 --save-every 100 --focus 9:15:3 \
-          --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$RUNS/$PREV${TAG}_t$T$SFX/final" \
-          --out "$OUTK" > "$OUTK.log" 2>&1
-    ) &
+    finetune "$RUNS/$NAME${TAG}_t$T$SFX" "$RUNS/$PREV${TAG}_t$T$SFX/final" "$DSK" "$STEPS3" 2 9:15:3 10 300 &
   done
   wait
   PREV=$NAME; PREV_DS=$DSK

@@ -209,14 +209,17 @@ def decision_accuracy(checkpoint: str, dataset: str, frames: int, episodes: list
             "accuracy_after_release": float(np.mean(after)) if after else None, "by_swaps_offset": by_key}
 
 
-def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames: int = 45, options: dict | None = None) -> dict:
+def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames: int = 45, options: dict | None = None,
+                    drive: str = "expert") -> dict:
     """Shell game memory probe on live frames: the expert drives, the policy only watches.
 
     The episode runs as a recording does (expert chunks through the executor, noise injection of
     ``perturb_std``); every 5 frames the policy steps on the same live observation and its chunk
     counts as the cup whose expert chunk is nearest (L2, joints in rad), the references being the
     same expert told that each cup is the answer. Unlike the closed loop, the policy's own errors
-    never feed back, so this separates remembering the cup from executing the reach. ``policy``:
+    never feed back, so this separates remembering the cup from executing the reach. With
+    ``drive="policy"`` the policy's chunks are executed instead (the closed loop, no noise), and the
+    picks show where along the episode it changes its mind. ``policy``:
     anything with ``reset()`` and ``step(Observation) -> ActionChunk`` (a ``StreamPolicy``)."""
     import copy
 
@@ -243,14 +246,18 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
             refs = [e.act({**copy.deepcopy(priv), "answer": k}, chunk.horizon) for k, e in enumerate(experts)]
             if priv["phase"] == "decide":
                 picks[round(obs.timestamp * 30)] = int(np.argmin([np.linalg.norm(chunk.actions - r) for r in refs]))
+            if drive == "policy":
+                return chunk
             return ActionChunk(actions=refs[env.answer].copy(), timestamp=obs.timestamp, source=f"expert:{env.name}")
 
-        run_episode(env, source, RolloutConfig(max_frames=max_frames, perturb_std=perturb_std), np.random.default_rng(seed))
+        noise = perturb_std if drive == "expert" else 0.0
+        run_episode(env, source, RolloutConfig(max_frames=max_frames, perturb_std=noise), np.random.default_rng(seed))
         for f, k in picks.items():
             hits.setdefault(f, []).append(k == env.answer)
-        episodes.append({"seed": seed, "answer": int(env.answer), "picks": {str(f): k for f, k in sorted(picks.items())}})
+        episodes.append({"seed": seed, "answer": int(env.answer), "picks": {str(f): k for f, k in sorted(picks.items())},
+                         "touched": [bool(t) for t in env.touched]})
     env.close()
-    return {"perturb_std": perturb_std, "seeds": [seeds[0], seeds[-1]],
+    return {"drive": drive, "perturb_std": perturb_std if drive == "expert" else 0.0, "seeds": [seeds[0], seeds[-1]],
             "accuracy_by_frame": {str(f): float(np.mean(v)) for f, v in sorted(hits.items())}, "episodes": episodes}
 
 
@@ -283,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     sh.add_argument("--episodes", type=int, default=30)
     sh.add_argument("--seed", type=int, default=200000, help="first seed (default: neither training nor evaluation seeds)")
     sh.add_argument("--perturb-std", type=float, default=0.03)
+    sh.add_argument("--drive", default="expert", choices=["expert", "policy"], help="who moves the arms (policy: the closed loop)")
+    sh.add_argument("--max-frames", type=int, default=45)
     args = ap.parse_args(argv)
     if args.cmd == "shadow-accuracy":
         import torch
@@ -291,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
         from streampi.evaluate import load_policy
 
         policy = load_policy(args.checkpoint, frames=args.frames, cache=args.cache)
-        res = shadow_accuracy(policy, range(args.seed, args.seed + args.episodes), args.perturb_std)
+        res = shadow_accuracy(policy, range(args.seed, args.seed + args.episodes), args.perturb_std, args.max_frames, drive=args.drive)
         res = {"checkpoint": args.checkpoint, "frames": args.frames, "cache": args.cache, **res}
         print(json.dumps({k: v for k, v in res.items() if k != "episodes"}, indent=1))
         return 0

@@ -59,6 +59,10 @@ def test_shadow_probe_scores_the_expert_fully_and_a_fixed_cup_by_its_share(monke
     fixed = experiments.shadow_accuracy(_ExpertPolicy(made, 0), seeds, max_frames=25)
     share = np.mean([e["answer"] == 0 for e in fixed["episodes"]])
     assert all(a == share for a in fixed["accuracy_by_frame"].values())
+    made.clear()
+    closed = experiments.shadow_accuracy(_ExpertPolicy(made, None), seeds, max_frames=25, drive="policy")
+    assert closed["drive"] == "policy" and closed["perturb_std"] == 0.0
+    assert all(a == 1.0 for a in closed["accuracy_by_frame"].values())
 
 
 def test_touch_split_separates_no_touch_from_wrong_cup():
