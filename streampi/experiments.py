@@ -221,8 +221,6 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
     ``drive="policy"`` the policy's chunks are executed instead (the closed loop, no noise), and the
     picks show where along the episode it changes its mind. ``policy``:
     anything with ``reset()`` and ``step(Observation) -> ActionChunk`` (a ``StreamPolicy``)."""
-    import copy
-
     import numpy as np
     import torch
 
@@ -243,7 +241,7 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
         def source(obs):
             chunk = policy.step(obs)
             priv = env.privileged()
-            refs = [e.act({**copy.deepcopy(priv), "answer": k}, chunk.horizon) for k, e in enumerate(experts)]
+            refs = [e.act({**priv, "answer": k}, chunk.horizon) for k, e in enumerate(experts)]  # experts only read priv
             if priv["phase"] == "decide":
                 picks[round(obs.timestamp * 30)] = int(np.argmin([np.linalg.norm(chunk.actions - r) for r in refs]))
             if drive == "policy":
