@@ -174,7 +174,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         from streampi import checkpoint
 
         loaded, _ = checkpoint.load(cfg.init)
-        if loaded.config != model.config:
+        # the intra-unit mask is not a parameter: a bidirectional checkpoint may be fine-tuned causal and back
+        if dataclasses.replace(loaded.config, intra_unit=model.config.intra_unit) != model.config:
             raise ValueError(f"--init {cfg.init}: its model config differs from --preset {cfg.preset} with the given overrides")
         model.load_state_dict(loaded.state_dict())  # norm stats come from this dataset
     model.train()

@@ -71,6 +71,12 @@ def test_train_resume_and_init(dataset, tmp_path):
     for k in a:
         torch.testing.assert_close(a[k], c[k], rtol=0, atol=0)
 
+    # the intra-unit mask is no parameter: a bidirectional checkpoint initialises a causal run
+    main(_args(dataset, tmp_path / "d", 1, "--init", str(tmp_path / "a/final"), "--intra-unit", "causal", "--lr", "0"))
+    d = load_file(tmp_path / "d/final/model.safetensors")
+    assert all(torch.equal(a[k], d[k]) for k in a)
+    assert json.loads((tmp_path / "d/final/config.json").read_text())["model"]["intra_unit"] == "causal"
+
 
 def test_ddp_two_processes_equal_one(dataset, tmp_path):
     main(_args(dataset, tmp_path / "single", 3))
