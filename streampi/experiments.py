@@ -58,13 +58,15 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     table = format_table(headers, rows)
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(max(12, 6 + 0.9 * len(cells)), 4.8), gridspec_kw={"width_ratios": [max(1, len(cells) / 6), 1]})
     ax = axes[0]
     rates = [100 * c["success_rate"] for c in cells]
     err = [[100 * (c["success_rate"] - c["wilson95"][0]) for c in cells], [100 * (c["wilson95"][1] - c["success_rate"]) for c in cells]]
     ax.bar(range(len(cells)), rates, yerr=err, capsize=4, color="#4a78c2")
     ax.axhline(100 / 3, color="grey", ls="--", lw=1, label="chance (1/3)")
-    ax.set_xticks(range(len(cells)), [c["label"].replace(" → ", "\n") for c in cells], fontsize=7)
+    # "<run>: train T=.., N steps → eval T=.. <cache>" as "<run>\neval T=.. <cache>", slanted so neighbours never overlap
+    ticks = [f"{c['label'].split(':')[0]}\n{c['label'].split(' → ')[-1]}" for c in cells]
+    ax.set_xticks(range(len(cells)), ticks, fontsize=7, rotation=30, ha="right")
     ax.set_ylabel("success rate [%] (95 % Wilson)")
     ax.set_ylim(0, 100)
     ax.legend(fontsize=8)
