@@ -47,7 +47,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--task", default="shell_game", choices=simlib.TASKS)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--level", default=None, help="task level (see the task's docstring)")
-    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--option", action="append", default=[], type=simlib.option_arg, metavar="KEY=VALUE",
                    help="task option for --task, as in `streampi record` (e.g. swaps=none)")
     p.add_argument("--image-size", type=int, default=96,
                    help="camera resolution; keep the one the policy was trained on (recordings: 96)")
@@ -62,12 +62,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
 
 def task_options(args: argparse.Namespace) -> dict:
     """``sim.make`` keyword arguments for ``--task`` from ``--level`` and ``--option KEY=VALUE``."""
-    kw = {}
-    for item in args.option:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--option wants KEY=VALUE, got {item!r}")
-        kw[key] = value
+    kw = dict(args.option)
     if args.level:
         kw["level"] = args.level
     return kw

@@ -6,6 +6,7 @@
 """
 from __future__ import annotations
 
+import argparse
 import importlib
 
 TASKS: tuple[str, ...] = ("shell_game", "rolling_bottle", "cup_sleeve", "pen_bottle")
@@ -22,3 +23,11 @@ def task_class(name: str):
 def make(name: str, seed: int = 0, image_size: int = 96, **options):
     """A ready-to-``reset()`` environment of task ``name``; ``options`` go to the task (e.g. ``level``)."""
     return task_class(name)(seed=seed, image_size=image_size, **options)
+
+
+def option_arg(text: str) -> tuple[str, str]:
+    """argparse ``type=`` of ``--option KEY=VALUE``, a task option for ``make`` (e.g. ``swaps=none``)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"wants KEY=VALUE, got {text!r}")
+    return key, value

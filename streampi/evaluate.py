@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+import sim
+
 from streampi.data.rollout import RolloutConfig, run_episode
 
 EVAL_SEED0 = 100_000
@@ -86,7 +88,6 @@ def _worker_init(cfg: EvalConfig) -> None:
     import torch
 
     torch.set_num_threads(1)
-    import sim
 
     policy = load_policy(cfg.checkpoint, cfg.instruction, frames=cfg.frames, cache=cfg.cache, mode=cfg.mode)
     _WORKER.update(cfg=cfg, policy=policy, env=sim.make(cfg.task, seed=cfg.seed, **dict(cfg.options)))
@@ -200,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jitter", action="store_true", help="test-time interval jitter: δ ~ U{3..7} per policy call")
     ap.add_argument("--no-executor", action="store_true")
     ap.add_argument("--seed", type=int, default=EVAL_SEED0)
-    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--option", action="append", default=[], type=sim.option_arg, metavar="KEY=VALUE")
     ap.add_argument("--instruction", default=None)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--videos", type=int, default=0)
@@ -213,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or Path(args.checkpoint) / f"eval_{args.task}_T{args.frames}_{args.cache}{'_jitter' if args.jitter else ''}")
     cfg = EvalConfig(args.checkpoint, args.task, episodes=args.episodes, frames=args.frames, interval=args.interval, cache=args.cache,
                      mode=args.mode, jitter=args.jitter, executor=not args.no_executor, seed=args.seed,
-                     options=tuple(sorted(tuple(o.split("=", 1)) for o in args.option)), instruction=args.instruction,
+                     options=tuple(sorted(args.option)), instruction=args.instruction,
                      videos=args.videos, video_dir=str(out) + "_videos" if args.videos else None)
     result = evaluate(cfg, args.workers, progress=not args.no_progress)
     command = "streampi eval " + " ".join(argv)

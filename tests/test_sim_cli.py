@@ -28,7 +28,7 @@ def test_check_without_writing(capsys):
     assert "| rolling_bottle | lift | expert | 2/2 |" in out and "| hold | 0/2 |" in out
 
 
-def test_sim_node_task_options_reach_the_task():
+def test_sim_node_task_options_reach_the_task(capsys):
     import pytest
 
     import sim as simlib
@@ -42,5 +42,6 @@ def test_sim_node_task_options_reach_the_task():
         assert env.level == "touch" and env.swap_set == ("L", "M", "R")
     finally:
         env.close()
-    with pytest.raises(SystemExit, match="KEY=VALUE"):
-        sim_node.task_options(sim_node.parse(["--option", "swaps"]))
+    with pytest.raises(SystemExit):
+        sim_node.parse(["--option", "swaps"])
+    assert "KEY=VALUE" in capsys.readouterr().err

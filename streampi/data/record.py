@@ -18,6 +18,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+import sim
+
 from streampi.data.lerobot import Episode, LeRobotWriter
 from streampi.data.rollout import RolloutConfig, run_episode
 from streampi.types import ActionChunk
@@ -89,8 +91,6 @@ def episode_info(env) -> dict:
 
 def record_one(job: RecordJob) -> tuple[int, Episode | None, dict]:
     """Simulate one episode; returns (seed, episode or None if the expert failed, stats)."""
-    import sim
-
     env = sim.make(job.task, seed=job.seed, image_size=job.image_size, **dict(job.options))
     try:
         t = time.perf_counter()
@@ -172,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0, help="first episode seed (then seed+1, ...)")
     ap.add_argument("--image-size", type=int, default=96)
-    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="task option, e.g. level=touch, swaps=easy")
+    ap.add_argument("--option", action="append", default=[], type=sim.option_arg, metavar="KEY=VALUE",
+                    help="task option, e.g. level=touch, swaps=easy")
     ap.add_argument("--interval", type=int, default=5, help="frames between expert re-plans")
     ap.add_argument("--no-executor", action="store_true", help="send targets straight to env.step instead of the ChunkExecutor")
     ap.add_argument("--perturb-std", type=float, default=0.0,
@@ -188,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--instruction", default=None, help="task string stored in the dataset (default: the env's instruction)")
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args(argv)
-    options = dict(o.split("=", 1) for o in args.option)
+    options = dict(args.option)
     rollout = RolloutConfig(max_frames=0, interval=args.interval, executor=not args.no_executor, stop_on_success=False,
                             perturb_std=args.perturb_std, perturb_gripper_std=args.perturb_gripper_std)
     summary = record(args.task, args.episodes, args.out, args.workers, args.seed, args.image_size, options, rollout,
