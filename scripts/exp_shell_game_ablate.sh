@@ -9,14 +9,9 @@
 #   STAGE=ab_bi SWAPS=none scripts/exp_shell_game_eval.sh /work/runs4 100 2 t5s   (and ab_causal, ab_d1)
 set -euo pipefail
 RUNS=${1:-/work/runs4}
-PY=${PY:-.venv/bin/python}
-MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
-run() {  # run NAME EXTRA...
-  local out="$RUNS/$1_t5"; shift
-  [ -f "$out/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$RUNS/sg_dagger2" --val-episodes 10 \
-      --seed 0 --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 \
-      --steps 600 --lr 3e-4 --warmup 10 --val-every 300 --save-every 100 --focus 9:15:3 \
-      --interval fixed --delta 5 --mask none --frames 5 --init "$RUNS/dg2_t5/final" "$@" --out "$out" > "$out.log" 2>&1
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY and finetune()
+run() {  # run NAME EXTRA...: 600 steps from dg2's T=5 model on dg2's 480 episodes, dg settings
+  T=5 finetune "$RUNS/$1_t5" "$RUNS/dg2_t5/final" "$RUNS/sg_dagger2" 600 2 9:15:3 10 300 "${@:2}"
 }
 run ab_bi &
 run ab_causal --intra-unit causal &

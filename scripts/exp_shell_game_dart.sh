@@ -21,7 +21,6 @@ shift $(( $# > 3 ? 3 : $# )) || true
 TS=${*:-1 3 5}
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 DS=$RUNS/sg_dart
-PY=${PY:-.venv/bin/python}
 PERTURB=${PERTURB:-0.03}       # [rad] executed joint offset std (the policy drifted ~0.01-0.05 rad in run 3)
 INIT=${INIT:-s2a_fm}           # run-3 stage to start from
 STEPS=${STEPS:-400}
@@ -30,16 +29,8 @@ STEPS3=${STEPS3:-600}
 ROUNDS=${ROUNDS:-2}            # DAgger rounds (the committed results: see docs/results/shell_game_run4.md)
 EXTRA=${EXTRA:-}               # e.g. "--interval random --mask sample" (the paper's sampling)
 TAG=${TAG:-}
-export MUJOCO_GL=${MUJOCO_GL:-egl}
-MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
 mkdir -p "$RUNS"
-# finetune OUT INIT DATASET STEPS TIME_ALPHA FOCUS VAL_EPISODES VAL_EVERY: one stage for one T (settings common to all stages)
-finetune() {
-  [ -f "$1/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$3" --val-episodes "$7" \
-      --seed "$SEED" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha "$5" \
-      --steps "$4" --lr 3e-4 --warmup 10 --val-every "$8" --save-every 100 --focus "$6" \
-      --interval fixed --delta 5 --mask none $EXTRA --frames "$T" --init "$2" --out "$1" > "$1.log" 2>&1
-}
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY and finetune()
 # 90 episodes without shuffles (seeds 0..), lossless x264 so training frames match live renders closely
 [ -f "$DS/meta/info.json" ] || $PY -m streampi.cli record --task shell_game --episodes 90 --out "$DS" --workers 2 \
     --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \

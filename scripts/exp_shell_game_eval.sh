@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Evaluate the shell-game checkpoints of scripts/exp_shell_game.sh / exp_shell_game_dart.sh ($STAGE) in the simulator.
-# Evaluation seeds 100000.. (recording used 0..119); touch level, swap set $SWAPS; the policy runs every
+# Evaluation seeds 100000.. by default (recording used 0..119); touch level, swap set $SWAPS; the policy runs every
 # 5 frames, the ChunkExecutor at 200 Hz in between.
 # Usage: scripts/exp_shell_game_eval.sh [run_dir] [episodes] [workers] [cells...]
 #   cells: t1 (T=1 model at T=1), t3 (T=3 model, sliding), t5s / t5t (T=5 model, sliding / tumbling cache),
@@ -15,8 +15,11 @@ CELLS=${*:-t1 t3 t5s t5t t5x1 t5x3}
 PY=${PY:-.venv/bin/python}
 STAGE=${STAGE:-s2b}   # which checkpoints: $RUNS/${STAGE}<tag>_t<T>/final
 SWAPS=${SWAPS:-easy}  # evaluation swap set: none (no shuffle) or easy (0-1 swaps)
+INTERVAL=${INTERVAL:-5}  # frames between policy calls = the history spacing in the cache (run 5: 7)
+EVAL_SEED=${EVAL_SEED:-100000}  # first episode seed: 100000.. evaluation, 300000.. selection (choosing a stage)
+SUFFIX=${SUFFIX:-}  # appended to the result names, e.g. _i7 or _sel
 export MUJOCO_GL=${MUJOCO_GL:-egl}
-OPTS="--task shell_game --episodes $N --workers $W --option level=touch --option swaps=$SWAPS --no-progress"
+OPTS="--task shell_game --episodes $N --workers $W --option level=touch --option swaps=$SWAPS --no-progress --interval $INTERVAL --seed $EVAL_SEED"
 mkdir -p "$RUNS/eval"
 for spec in $CELLS; do
   cell=${spec%%:*}; tag=$([ "$spec" = "$cell" ] && echo "" || echo "${spec#*:}")
@@ -33,5 +36,5 @@ for spec in $CELLS; do
     t5j)  args="--checkpoint $(ck 5) --frames 5 --cache sliding --jitter" ;;
     *) echo "unknown cell $cell" >&2; exit 2 ;;
   esac
-  $PY -m streampi.cli eval $args $OPTS --out "$RUNS/eval/${STAGE}${tag}_${SWAPS}_${cell}"
+  $PY -m streampi.cli eval $args $OPTS --out "$RUNS/eval/${STAGE}${tag}_${SWAPS}_${cell}${SUFFIX}"
 done

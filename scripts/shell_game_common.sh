@@ -1,0 +1,19 @@
+# Shared by the shell-game experiment scripts (source it; it defines variables and one function).
+# MODEL: the 0.75 M-parameter tiny variant of every run since run 3: front camera only, patch 8 pooled 4x4
+# to 9 tokens per view, 56 prompt slots.
+MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
+PY=${PY:-.venv/bin/python}
+export MUJOCO_GL=${MUJOCO_GL:-egl}
+
+# finetune OUT INIT DATASET STEPS TIME_ALPHA FOCUS VAL_EPISODES VAL_EVERY [extra train flags...]:
+# one fine-tuning stage for one T ($T, training seed $SEED) with the settings every run-4/5 stage shares;
+# skipped when OUT already holds a final checkpoint. Extra flags come last, so they override the defaults
+# (argparse keeps the last value), e.g. --delta 7.
+finetune() {
+  local out=$1 init=$2 ds=$3 steps=$4 alpha=$5 focus=$6 val_eps=$7 val_every=$8
+  shift 8
+  [ -f "$out/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$ds" --val-episodes "$val_eps" \
+      --seed "${SEED:-0}" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha "$alpha" \
+      --steps "$steps" --lr 3e-4 --warmup 10 --val-every "$val_every" --save-every 100 --focus "$focus" \
+      --interval fixed --delta 5 --mask none ${EXTRA:-} --frames "$T" --init "$init" "$@" --out "$out" > "$out.log" 2>&1
+}
