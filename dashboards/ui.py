@@ -267,11 +267,15 @@ class DashboardUI:
         kind = str(cache.extra.get("cache", cache.policy))  # "tumbling" | "sliding" | "none (scripted expert)"
         chunk, _ = self.model.chunks()
         chunk_txt = "" if chunk is None else html.escape(f" · chunks: {chunk.source}, H={len(chunk.actions)}")
+        # the prompt the model encodes, which can differ from the Instruction box (a checkpoint runs with
+        # its training instruction unless an operator overrides it)
+        prompt = cache.extra.get("instruction")
+        prompt_txt = "" if prompt is None else f'<br/><span class="streampi-prompt">prompt: <i>{html.escape(str(prompt))}</i></span>'
         return (
             f'<div id="streampi-cache" data-count="{len(thumbs)}" data-policy="{html.escape(kind)}" '
             f'style="padding:0 8px;font-size:12px"><div style="margin:4px 0"><b>KV cache: {html.escape(kind)}</b> · '
             f"{len(thumbs)}/{cache.capacity} units · last update: <b>{html.escape(cache.event or '—')}</b><br/>"
-            f'<span style="color:#666">{html.escape(cache.policy)}{chunk_txt}</span></div>'
+            f'<span style="color:#666">{html.escape(cache.policy)}{chunk_txt}</span>{prompt_txt}</div>'
             f'<div style="display:flex;flex-wrap:wrap;gap:4px">{"".join(cells)}</div>'
             f'<div style="color:#666;margin-top:2px">oldest → newest; age relative to the newest frame</div></div>'
         )

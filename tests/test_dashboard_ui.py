@@ -65,12 +65,13 @@ def test_cache_block_and_camera_frames(ui):
             m.on_image(cam, np.full((96, 96, 3), 10 * i, np.uint8), clock.t, clock.t)
     entries = [{"seq": s, "timestamp": 100.0 + f / 30} for s, f in ((4, 2), (5, 6), (6, 9))]
     m.on_cache_status({"policy": "StreamPI T=4 sliding/stream", "cache": "sliding", "frames": 4, "capacity": 4,
-                       "entries": entries}, clock.t)
+                       "entries": entries, "instruction": "find the <ball>"}, clock.t)
     u.refresh()
     html = u._cache_html.content
     assert re.findall(r'class="streampi-cache-thumb" data-seq="(\d+)"', html) == ["4", "5", "6"]
     assert html.count("data:image/jpeg;base64,") == 3 and 'data-policy="sliding"' in html
     assert html.count("border:1px dashed") == 1  # one free slot of four
+    assert 'class="streampi-prompt">prompt: <i>find the &lt;ball&gt;</i>' in html  # what the model encodes, escaped
     assert u.drawn == {"front": 1, "left_wrist": 1, "right_wrist": 1}  # only the newest frame is drawn
     assert u._cams["front"].image.shape == (192, 192, 3)  # 96 px repeated up for display
     clock.t += 3.0  # the feeds stop: labels say so
