@@ -6,6 +6,8 @@
 #  w7)   1000 steps from run 4's dg4 models on dg4's 720 episodes, fixed delta 7 (every T, same data and steps);
 #  w7dg) DAgger at the new interval: 120 episodes (seeds 5000..) driven by w7's T=5 model every 7 frames and
 #        labelled by the expert, added to the 720; 600 steps from w7.
+# A second training seed (seed 1) repeats both stages from the same run-4 models (INIT_SFX="" : seed 0's
+# dg4) with its own DAgger recording (seeds 5500..): it measures the spread of these last 1600 steps only.
 # Usage: scripts/exp_shell_game_window.sh [run4_dir] [run5_dir] [seed] [T...]
 set -euo pipefail
 RUNS4=${1:-/work/runs4}
@@ -18,18 +20,19 @@ DELTA=${DELTA:-7}
 STEPS=${STEPS:-1000}
 STEPS2=${STEPS2:-600}
 DAGGER=${DAGGER:-1}  # 0: stop after w7
+INIT_SFX=${INIT_SFX-$SFX}  # which run-4 models to start from ("" = seed 0's)
 mkdir -p "$RUNS"
 . "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY and finetune()
 W=w$DELTA
 for T in $TS; do
-  finetune "$RUNS/${W}_t$T$SFX" "$RUNS4/dg4_t$T$SFX/final" "$RUNS4/sg_dagger4" "$STEPS" 2 9:15:3 10 500 --delta "$DELTA" &
+  finetune "$RUNS/${W}_t$T$SFX" "$RUNS4/dg4_t$T$INIT_SFX/final" "$RUNS4/sg_dagger4" "$STEPS" 2 9:15:3 10 500 --delta "$DELTA" &
 done
 wait
 [ "$DAGGER" = 1 ] || exit 0
-DSK=$RUNS/sg_${W}dg
+DSK=$RUNS/sg_${W}dg$SFX
 if [ ! -f "$DSK/.done" ]; then
   [ -d "$DSK" ] || cp -r "$RUNS4/sg_dagger4" "$DSK"
-  $PY -m streampi.cli record --task shell_game --episodes 840 --out "$DSK" --workers 2 --seed 5000 --resume \
+  $PY -m streampi.cli record --task shell_game --episodes 840 --out "$DSK" --workers 2 --seed $((5000 + 500 * SEED)) --resume \
       --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
       --interval "$DELTA" --driver "$RUNS/${W}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_${W}dg$SFX.log" 2>&1 && touch "$DSK/.done"
 fi
