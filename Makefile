@@ -51,4 +51,4 @@ check-lerobot: venv sysdeps
 	nice -n 10 $(BIN)/python scripts/check_lerobot.py --lerobot-python .venv-lerobot/bin/python
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .venv-lerobot .pytest_cache
