@@ -212,11 +212,11 @@ def decision_accuracy(checkpoint: str, dataset: str, frames: int, episodes: list
 
 
 def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames: int = 45, options: dict | None = None,
-                    drive: str = "expert") -> dict:
+                    drive: str = "expert", interval: int = 5) -> dict:
     """Shell game memory probe on live frames: the expert drives, the policy only watches.
 
     The episode runs as a recording does (expert chunks through the executor, noise injection of
-    ``perturb_std``); every 5 frames the policy steps on the same live observation and its chunk
+    ``perturb_std``); every ``interval`` frames the policy steps on the same live observation and its chunk
     counts as the cup whose expert chunk is nearest (L2, joints in rad), the references being the
     same expert told that each cup is the answer. Unlike the closed loop, the policy's own errors
     never feed back, so this separates remembering the cup from executing the reach. With
@@ -251,13 +251,13 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
             return ActionChunk(actions=refs[env.answer].copy(), timestamp=obs.timestamp, source=f"expert:{env.name}")
 
         noise = perturb_std if drive == "expert" else 0.0
-        run_episode(env, source, RolloutConfig(max_frames=max_frames, perturb_std=noise), np.random.default_rng(seed))
+        run_episode(env, source, RolloutConfig(max_frames=max_frames, interval=interval, perturb_std=noise), np.random.default_rng(seed))
         for f, k in picks.items():
             hits.setdefault(f, []).append(k == env.answer)
         episodes.append({"seed": seed, "answer": int(env.answer), "picks": {str(f): k for f, k in sorted(picks.items())},
                          "touched": [bool(t) for t in env.touched]})
     env.close()
-    return {"drive": drive, "perturb_std": perturb_std if drive == "expert" else 0.0, "seeds": [seeds[0], seeds[-1]],
+    return {"drive": drive, "perturb_std": perturb_std if drive == "expert" else 0.0, "interval": interval, "seeds": [seeds[0], seeds[-1]],
             "accuracy_by_frame": {str(f): float(np.mean(v)) for f, v in sorted(hits.items())}, "episodes": episodes}
 
 
@@ -292,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     sh.add_argument("--perturb-std", type=float, default=0.03)
     sh.add_argument("--drive", default="expert", choices=["expert", "policy"], help="who moves the arms (policy: the closed loop)")
     sh.add_argument("--max-frames", type=int, default=45)
+    sh.add_argument("--interval", type=int, default=5, help="frames between policy calls (= the history spacing)")
     args = ap.parse_args(argv)
     if args.cmd == "shadow-accuracy":
         import torch
@@ -300,7 +301,8 @@ def main(argv: list[str] | None = None) -> int:
         from streampi.evaluate import load_policy
 
         policy = load_policy(args.checkpoint, frames=args.frames, cache=args.cache)
-        res = shadow_accuracy(policy, range(args.seed, args.seed + args.episodes), args.perturb_std, args.max_frames, drive=args.drive)
+        res = shadow_accuracy(policy, range(args.seed, args.seed + args.episodes), args.perturb_std, args.max_frames, drive=args.drive,
+                              interval=args.interval)
         res = {"checkpoint": args.checkpoint, "frames": args.frames, "cache": args.cache, **res}
         print(json.dumps({k: v for k, v in res.items() if k != "episodes"}, indent=1))
         return 0

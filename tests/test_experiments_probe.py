@@ -63,6 +63,9 @@ def test_shadow_probe_scores_the_expert_fully_and_a_fixed_cup_by_its_share(monke
     closed = experiments.shadow_accuracy(_ExpertPolicy(made, None), seeds, max_frames=25, drive="policy")
     assert closed["drive"] == "policy" and closed["perturb_std"] == 0.0
     assert all(a == 1.0 for a in closed["accuracy_by_frame"].values())
+    made.clear()
+    every7 = experiments.shadow_accuracy(_ExpertPolicy(made, None), seeds, max_frames=25, interval=7)
+    assert set(every7["accuracy_by_frame"]) == {"14", "21"} and every7["interval"] == 7  # calls at 0, 7, 14, 21
 
 
 def test_touch_split_separates_no_touch_from_wrong_cup():
