@@ -19,10 +19,7 @@ shift $(( $# > 2 ? 2 : $# )) || true
 TS=${*:-1 3 5}
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 DS=$RUNS/sg_ds
-PY=${PY:-.venv/bin/python}
-export MUJOCO_GL=${MUJOCO_GL:-egl}
-# 0.75 M parameters: front camera only, patch 8 pooled 4x4 to 9 tokens per view, 56 prompt slots.
-MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL (0.75 M parameters), PY
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --threads 1 --overrides $MODEL --no-progress --batch-size 32"
 ALPHA_A=${ALPHA_A:-20}  # stage 2a: t ~ Beta(20, 1), 88 % of draws above 0.9 (near pure noise)
 ALPHA_B=${ALPHA_B:-4}   # stage 2b: Beta(4, 1), 34 % above 0.9; pi0.5's Beta(1.5, 1) has 15 %
