@@ -18,12 +18,13 @@ SWAPS=${SWAPS:-easy}  # evaluation swap set: none (no shuffle) or easy (0-1 swap
 INTERVAL=${INTERVAL:-5}  # frames between policy calls = the history spacing in the cache (run 5: 7)
 EVAL_SEED=${EVAL_SEED:-100000}  # first episode seed: 100000.. evaluation, 300000.. selection (choosing a stage)
 SUFFIX=${SUFFIX:-}  # appended to the result names, e.g. _i7 or _sel
+SEED_SFX=${SEED_SFX:-}  # training seed of the checkpoints: _s1 evaluates ${STAGE}_t<T>_s1
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 OPTS="--task shell_game --episodes $N --workers $W --option level=touch --option swaps=$SWAPS --no-progress --interval $INTERVAL --seed $EVAL_SEED"
 mkdir -p "$RUNS/eval"
 for spec in $CELLS; do
   cell=${spec%%:*}; tag=$([ "$spec" = "$cell" ] && echo "" || echo "${spec#*:}")
-  ck() { echo "$RUNS/${STAGE}${tag}_t$1/final"; }
+  ck() { echo "$RUNS/${STAGE}${tag}_t$1$SEED_SFX/final"; }
   case $cell in
     t1)   args="--checkpoint $(ck 1) --frames 1 --cache tumbling" ;;
     t3)   args="--checkpoint $(ck 3) --frames 3 --cache sliding" ;;
@@ -36,5 +37,5 @@ for spec in $CELLS; do
     t5j)  args="--checkpoint $(ck 5) --frames 5 --cache sliding --jitter" ;;
     *) echo "unknown cell $cell" >&2; exit 2 ;;
   esac
-  $PY -m streampi.cli eval $args $OPTS --out "$RUNS/eval/${STAGE}${tag}_${SWAPS}_${cell}${SUFFIX}"
+  $PY -m streampi.cli eval $args $OPTS --out "$RUNS/eval/${STAGE}${tag}${SEED_SFX}_${SWAPS}_${cell}${SUFFIX}"
 done
