@@ -18,9 +18,9 @@ from streampi.bench.report import RESULTS_DIR, format_table, machine
 def _label(r: dict) -> str:
     c = r["config"]
     train = json.loads((Path(c["checkpoint"]) / "config.json").read_text()).get("extra", {}).get("train", {})
-    jit = " jitter" if c["jitter"] else ""
+    spacing = "δ~U{3..7}" if c["jitter"] else f"δ={c.get('interval', 5)}"  # frames between policy steps
     run = Path(c["checkpoint"]).parent.name
-    return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']}{jit}"
+    return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']} {spacing}"
 
 
 def touch_split(result: dict) -> tuple[int, int] | None:
@@ -58,7 +58,10 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     table = format_table(headers, rows)
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 2, figsize=(max(12, 6 + 0.9 * len(cells)), 4.8), gridspec_kw={"width_ratios": [max(1, len(cells) / 6), 1]})
+    if len(cells) <= 8:  # bars and losses side by side
+        fig, axes = plt.subplots(1, 2, figsize=(max(12, 6 + 0.9 * len(cells)), 4.8), gridspec_kw={"width_ratios": [max(1, len(cells) / 6), 1]})
+    else:  # many cells: bars on top, losses below with the legend beside them
+        fig, axes = plt.subplots(2, 1, figsize=(max(12, 0.75 * len(cells)), 10))
     ax = axes[0]
     rates = [100 * c["success_rate"] for c in cells]
     err = [[100 * (c["success_rate"] - c["wilson95"][0]) for c in cells], [100 * (c["wilson95"][1] - c["success_rate"]) for c in cells]]
@@ -85,7 +88,9 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     ax.set_xlabel("step")
     ax.set_ylabel("flow-matching loss")
     ax.set_yscale("log")
-    ax.legend(fontsize=8)
+    n_lines = len(ax.get_lines())
+    if n_lines:
+        ax.legend(fontsize=7, ncol=max(1, n_lines // 12), loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     png = out_dir / f"{name}.png"
     fig.savefig(png, dpi=110)

@@ -1,0 +1,50 @@
+"""python -m streampi.experiments report: eval JSONs + train logs -> one markdown table, JSON and PNG."""
+import json
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from streampi.experiments import report  # noqa: E402
+
+
+def _checkpoint(tmp_path, name: str, frames: int):
+    ck = tmp_path / name / "final"
+    ck.mkdir(parents=True)
+    (ck / "config.json").write_text(json.dumps({"extra": {"train": {"frames": frames, "steps": 600, "seed": 0, "train_wall_s": 12.5}}}))
+    log = tmp_path / name / "train_log.jsonl"
+    log.write_text("".join(json.dumps(r) + "\n" for r in [{"step": 10, "loss": 0.5}, {"step": 20, "loss": 0.2, "val_loss": 0.3}]))
+    return ck, log
+
+
+def _eval(tmp_path, ck, frames: int, interval: int, jitter: bool, answers_right: list[bool], tag: str):
+    n, k = len(answers_right), sum(answers_right)
+    detail = [{"answer": 0, "touched": [ok, not ok, False]} for ok in answers_right]
+    r = {"config": {"checkpoint": str(ck), "frames": frames, "cache": "sliding", "interval": interval, "jitter": jitter, "seed": 100000},
+         "successes": k, "episodes": n, "success_rate": k / n, "wilson95": [max(0.0, k / n - 0.2), min(1.0, k / n + 0.2)],
+         "by_swaps": {"0": {"rate": k / n, "episodes": n}}, "mean_policy_step_s": 0.015, "wall_s": 3.0,
+         "command": f"streampi eval --checkpoint {ck} --interval {interval}", "episodes_detail": detail}
+    p = tmp_path / f"eval_{tag}.json"
+    p.write_text(json.dumps(r))
+    return p
+
+
+@pytest.mark.parametrize("cells", [2, 9])  # side by side, and stacked when there are many cells
+def test_report_writes_table_json_and_plot(tmp_path, cells):
+    ck1, log1 = _checkpoint(tmp_path, "a_t1", 1)
+    ck5, log5 = _checkpoint(tmp_path, "a_t5", 5)
+    evals = [_eval(tmp_path, ck1, 1, 7, False, [True, False, False, False], "t1")]
+    evals += [_eval(tmp_path, ck5, 5, 5, i % 2 == 1, [True, True, True, False], f"t5_{i}") for i in range(cells - 1)]
+    out = tmp_path / "results"
+    report("demo", evals, [log1, log5], notes="Notes *here*.", out_dir=out)
+    text = out.joinpath("demo.md").read_text()
+    assert "Notes *here*." in text
+    assert "| a_t1: train T=1, 600 steps → eval T=1 sliding δ=7 | 1/4 | 25.0 % |" in text
+    assert "eval T=5 sliding δ=5" in text
+    assert ("eval T=5 sliding δ~U{3..7}" in text) == (cells > 2)  # the jittered cells say so
+    assert "4/4; right 1/4" in text  # touched a cup in every episode, only the right one in one
+    assert text.count("streampi eval --checkpoint") == cells  # one command line per cell
+    doc = json.loads(out.joinpath("demo.json").read_text())
+    assert len(doc["cells"]) == cells and doc["cells"][0]["seeds"] == [100000, 100003]
+    assert [t["train_wall_s"] for t in doc["training"]] == [12.5, 12.5]
+    assert out.joinpath("demo.png").stat().st_size > 10_000
