@@ -68,6 +68,13 @@ def perturbation_scale(cfg: RolloutConfig) -> np.ndarray:
     return scale
 
 
+def clip_to_limits(chunk: ActionChunk, cfg: RolloutConfig) -> ActionChunk:
+    """Clip ``chunk``'s targets to the joint limits in place (when ``cfg.clip_to_limits``) and return it."""
+    if cfg.clip_to_limits:
+        chunk.actions = np.clip(chunk.actions, _LOWER, _UPPER).astype(np.float32)
+    return chunk
+
+
 def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Generator | None = None, record: bool = False,
                 driver: ChunkSource | None = None) -> RolloutResult:
     """Run one episode from ``env.reset()``. ``record`` keeps every frame's images/state/label;
@@ -100,13 +107,8 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
             chunk = source(obs)
             result.chunk_times.append(time.perf_counter() - t)
             chunk_start = f
-            if cfg.clip_to_limits:
-                chunk.actions = np.clip(chunk.actions, _LOWER, _UPPER).astype(np.float32)
-            executed = chunk
-            if driver is not None:
-                executed = driver(obs)
-                if cfg.clip_to_limits:
-                    executed.actions = np.clip(executed.actions, _LOWER, _UPPER).astype(np.float32)
+            clip_to_limits(chunk, cfg)
+            executed = chunk if driver is None else clip_to_limits(driver(obs), cfg)
             if scale is not None:
                 rho = cfg.perturb_corr
                 offset = rho * offset + np.sqrt(1 - rho * rho) * scale * rng.standard_normal(len(scale))
