@@ -236,6 +236,7 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
     from streampi.types import ActionChunk
 
     env = sim.make("shell_game", seed=seeds[0], **{"level": "touch", "swaps": "none", **(options or {})})
+    noise = perturb_std if drive == "expert" else 0.0  # the closed loop runs without injected noise
     hits: dict[int, list[bool]] = {}
     episodes = []
     for seed in seeds:
@@ -255,14 +256,13 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
                 return chunk
             return ActionChunk(actions=refs[env.answer].copy(), timestamp=obs.timestamp, source=f"expert:{env.name}")
 
-        noise = perturb_std if drive == "expert" else 0.0
         run_episode(env, source, RolloutConfig(max_frames=max_frames, interval=interval, perturb_std=noise), np.random.default_rng(seed))
         for f, k in picks.items():
             hits.setdefault(f, []).append(k == env.answer)
         episodes.append({"seed": seed, "answer": int(env.answer), "picks": {str(f): k for f, k in sorted(picks.items())},
                          "touched": [bool(t) for t in env.touched]})
     env.close()
-    return {"drive": drive, "perturb_std": perturb_std if drive == "expert" else 0.0, "interval": interval, "seeds": [seeds[0], seeds[-1]],
+    return {"drive": drive, "perturb_std": noise, "interval": interval, "seeds": [seeds[0], seeds[-1]],
             "accuracy_by_frame": {str(f): float(np.mean(v)) for f, v in sorted(hits.items())}, "episodes": episodes}
 
 
