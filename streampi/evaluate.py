@@ -110,8 +110,7 @@ def _run_one(seed: int) -> dict:
             out[key] = getattr(env, key)
     if hasattr(env, "pairs"):
         out["swaps"] = len(env.pairs)
-    if hasattr(env, "touched"):  # shell game: which cups an arm touched (motor competence vs memory)
-        out["touched"] = [bool(t) for t in env.touched]
+    out.update(env.outcome())
     if keep_video and cfg.video_dir:
         from streampi.data import video
 

@@ -99,3 +99,21 @@ def test_expert_succeeds_when_replanned_every_5_frames(env):
         k += 1
         ok = ok or env.success()
     assert ok, env.name
+
+
+def test_outcome_tells_how_far_a_failed_episode_got(env):
+    """``outcome()`` is JSON-able and restarts with each episode; for the rolling bottle it separates a
+    lift from a miss (the expert touches and lifts; holding never comes near)."""
+    import json
+
+    env.seed = 0
+    assert run_episode(env, "expert")
+    after_expert = env.outcome()
+    json.dumps(after_expert)
+    assert not run_episode(env, "hold")
+    after_hold = env.outcome()
+    if env.name == "rolling_bottle":
+        assert after_expert["touched_bottle"] and after_expert["max_rise_cm"] > 5 and after_expert["closest_cm"] < 3
+        assert not after_hold["touched_bottle"] and after_hold["max_rise_cm"] < 0.5 and after_hold["closest_cm"] > 5
+    if env.name == "shell_game":
+        assert any(after_expert["touched"]) and not any(after_hold["touched"])

@@ -61,6 +61,10 @@ class TaskEnv:
         """Task-specific privileged entries (msgpack-able)."""
         return {}
 
+    def outcome(self) -> dict:
+        """How far a failed episode got, for evaluation reports (JSON-able; e.g. which objects an arm touched)."""
+        return {}
+
     def expert(self) -> experts.Expert:
         raise NotImplementedError
 

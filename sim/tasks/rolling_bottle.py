@@ -44,7 +44,25 @@ class RollingBottle(TaskEnv):
                  f'rgba="0.9 0.9 0.9 1" contype="0" conaffinity="0" mass="0.001"/>')
         return free_body("bottle", geoms, (0.3, 0.0, RADIUS))
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._bottle_geom = np.array([self.sim.model.geom("bottle").id])
+        self._reset_outcome()
+
+    def _reset_outcome(self) -> None:
+        self.touched = False  # an arm touched the bottle
+        self.closest = math.inf  # [m] nearest either grasp site came to the bottle's centre
+        self.max_rise = 0.0  # [m] highest the bottle's centre got above lying on the table
+
+    def _pre_step(self, sim) -> None:
+        bottle = sim.body_pos("bottle")
+        self.touched |= bool(self.arm_contacts(self._bottle_geom)[0])
+        self.max_rise = max(self.max_rise, float(bottle[2] - RADIUS))
+        for arm in ("left", "right"):
+            self.closest = min(self.closest, float(np.linalg.norm(sim.site_pose(f"{arm}_grasp")[:3, 3] - bottle)))
+
     def _randomize(self, rng: np.random.Generator, options: dict) -> None:
+        self._reset_outcome()
         while True:
             rest = np.array([rng.uniform(*REST_X), rng.uniform(*REST_Y)])
             ang = rng.uniform(0, 2 * math.pi)
@@ -86,6 +104,10 @@ class RollingBottle(TaskEnv):
         return {"bottle": self.sim.body_pos("bottle").tolist(), "bottle_quat": self.sim.body_quat("bottle").tolist(),
                 "bottle_vel": self.sim.data.qvel[vadr: vadr + 3].tolist(), "rest_pos": self.rest_pos.tolist(),
                 "rest_axis": self.rest_axis.tolist(), "stop_time": float(self.stop_time), **{"launch": self.launch}}
+
+    def outcome(self) -> dict:
+        return {"touched_bottle": self.touched, "closest_cm": round(100 * self.closest, 1),
+                "max_rise_cm": round(100 * self.max_rise, 1)}
 
     def expert(self) -> "RollingBottleExpert":
         return RollingBottleExpert()

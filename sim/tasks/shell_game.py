@@ -183,6 +183,9 @@ class ShellGame(TaskEnv):
                 "cups": self.cup_pos().tolist(), "ball": self.sim.data.mocap_pos[0].tolist(),
                 "answer": int(self.answer), "touched": self.touched.tolist()}
 
+    def outcome(self) -> dict:
+        return {"touched": [bool(t) for t in self.touched]}  # motor competence vs memory
+
     def expert(self) -> "ShellGameExpert":
         return ShellGameExpert(self.level)
 
