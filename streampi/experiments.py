@@ -33,6 +33,30 @@ def touch_split(result: dict) -> tuple[int, int] | None:
     return len(touched), sum(e["touched"][e["answer"]] and sum(e["touched"]) == 1 for e in touched)
 
 
+def bottle_split(result: dict) -> dict | None:
+    """Rolling bottle: episodes in which an arm touched the bottle, raised it by more than 1 cm, and the
+    median closest approach of a grasp site to it (motor failures vs late or missed grasps); None for other tasks."""
+    eps = result.get("episodes_detail") or []
+    if not eps or "touched_bottle" not in eps[0]:
+        return None
+    closest = sorted(e["closest_cm"] for e in eps)
+    return {"touched": sum(e["touched_bottle"] for e in eps), "raised_1cm": sum(e["max_rise_cm"] > 1 for e in eps),
+            "median_closest_cm": closest[len(closest) // 2]}
+
+
+def outcome_text(result: dict) -> tuple[str, dict]:
+    """The table's outcome column and its JSON fields, for the task the result comes from."""
+    split = touch_split(result)
+    if split:
+        return f"touched a cup {split[0]}/{result['episodes']}; only the right one {split[1]}/{split[0]}", \
+            {"touched_any": split[0], "touched_only_right": split[1]}
+    bottle = bottle_split(result)
+    if bottle:
+        return (f"touched {bottle['touched']}/{result['episodes']}; raised >1 cm {bottle['raised_1cm']}; "
+                f"closest {bottle['median_closest_cm']} cm (median)"), bottle
+    return "–", {}
+
+
 def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR) -> Path:
     import matplotlib
 
@@ -46,15 +70,14 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
         lo, hi = r["wilson95"]
         label = _label(r)
         per_swap = [f"{100 * r['by_swaps'][k]['rate']:.0f} % ({r['by_swaps'][k]['episodes']})" if k in r["by_swaps"] else "–" for k in swap_keys]
-        split = touch_split(r)
-        touch = f"{split[0]}/{r['episodes']}; right {split[1]}/{split[0]}" if split else "–"
+        outcome, outcome_fields = outcome_text(r)
         rows.append([label, f"{r['successes']}/{r['episodes']}", f"{100 * r['success_rate']:.1f} %", f"{100 * lo:.0f}–{100 * hi:.0f} %", *per_swap,
-                     touch, f"{1000 * r['mean_policy_step_s']:.0f} ms"])
+                     outcome, f"{1000 * r['mean_policy_step_s']:.0f} ms"])
         cells.append({"label": label, "command": r.get("command"), "successes": r["successes"], "episodes": r["episodes"],
                       "success_rate": r["success_rate"], "wilson95": r["wilson95"], "by_swaps": r["by_swaps"],
                       "seeds": [r["config"]["seed"], r["config"]["seed"] + r["episodes"] - 1], "wall_s": r["wall_s"],
-                      "touched_any": split[0] if split else None, "touched_only_right": split[1] if split else None})
-    headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "touched a cup; only the right one", "policy step"]
+                      **outcome_fields})
+    headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "outcome", "policy step"]
     table = format_table(headers, rows)
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -66,13 +89,15 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     rates = [100 * c["success_rate"] for c in cells]
     err = [[100 * (c["success_rate"] - c["wilson95"][0]) for c in cells], [100 * (c["wilson95"][1] - c["success_rate"]) for c in cells]]
     ax.bar(range(len(cells)), rates, yerr=err, capsize=4, color="#4a78c2")
-    ax.axhline(100 / 3, color="grey", ls="--", lw=1, label="chance (1/3)")
+    if any(touch_split(r) for r in results):
+        ax.axhline(100 / 3, color="grey", ls="--", lw=1, label="shell game: chance (1/3)")
     # "<run>: train T=.., N steps → eval T=.. <cache>" as "<run>\neval T=.. <cache>", slanted so neighbours never overlap
     ticks = [f"{c['label'].split(':')[0]}\n{c['label'].split(' → ')[-1]}" for c in cells]
     ax.set_xticks(range(len(cells)), ticks, fontsize=7, rotation=30, ha="right")
     ax.set_ylabel("success rate [%] (95 % Wilson)")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     ax = axes[1]
     train = []
     for p in train_logs:

@@ -42,9 +42,25 @@ def test_report_writes_table_json_and_plot(tmp_path, cells):
     assert "| a_t1: train T=1, 600 steps → eval T=1 sliding δ=7 | 1/4 | 25.0 % |" in text
     assert "eval T=5 sliding δ=5" in text
     assert ("eval T=5 sliding δ~U{3..7}" in text) == (cells > 2)  # the jittered cells say so
-    assert "4/4; right 1/4" in text  # touched a cup in every episode, only the right one in one
+    assert "touched a cup 4/4; only the right one 1/4" in text  # a cup in every episode, only the right one in one
     assert text.count("streampi eval --checkpoint") == cells  # one command line per cell
     doc = json.loads(out.joinpath("demo.json").read_text())
     assert len(doc["cells"]) == cells and doc["cells"][0]["seeds"] == [100000, 100003]
     assert [t["train_wall_s"] for t in doc["training"]] == [12.5, 12.5]
     assert out.joinpath("demo.png").stat().st_size > 10_000
+
+
+def test_report_outcome_column_for_the_rolling_bottle(tmp_path):
+    ck, log = _checkpoint(tmp_path, "b_t5", 5)
+    detail = [{"touched_bottle": t, "closest_cm": c, "max_rise_cm": r} for t, c, r in
+              [(True, 2.0, 6.0), (True, 4.0, 0.5), (False, 9.0, 0.0), (True, 3.0, 2.0)]]
+    r = {"config": {"checkpoint": str(ck), "frames": 5, "cache": "sliding", "interval": 5, "jitter": False, "seed": 100000},
+         "successes": 1, "episodes": 4, "success_rate": 0.25, "wilson95": [0.05, 0.7], "by_swaps": {},
+         "mean_policy_step_s": 0.02, "wall_s": 3.0, "command": "streampi eval --task rolling_bottle", "episodes_detail": detail}
+    p = tmp_path / "eval_rb.json"
+    p.write_text(json.dumps(r))
+    out = tmp_path / "results"
+    report("rb", [p], [log], out_dir=out)
+    assert "touched 3/4; raised >1 cm 2; closest 4.0 cm (median)" in out.joinpath("rb.md").read_text()
+    cell = json.loads(out.joinpath("rb.json").read_text())["cells"][0]
+    assert (cell["touched"], cell["raised_1cm"], cell["median_closest_cm"]) == (3, 2, 4.0)

@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# Rolling bottle main table: single-frame baseline (T=1) vs StreamPI (T=3, T=5), same data, same steps.
+# The bottle rolls for up to ~1.8 s at a random speed and heading; one frame shows where it is, not where it goes.
+#  0) 240 expert episodes (recording seeds from 10000*SEED; episodes whose perturbed expert failed are
+#     dropped and replaced), lossless x264, DART-style joint noise 0.02 rad;
+#  A) a single-frame model (T=1) from scratch, $STEPS_A steps at lr 7e-4, then A2: $STEPS_A2 more at lr 5e-4,
+#     shared by every T (the paper fine-tunes StreamPI from a single-frame model). A alone reached no bottle
+#     (0 of 20 selection episodes, closest approach 5-21 cm), so A2 was added;
+#  B) from A, each T for $STEPS_B steps with the paper's sampling: history gaps delta ~ U{3..7} and temporal
+#     masking of the earliest k ~ U{0..T-1} frames (the train defaults);
+#  E) evaluation on seeds 100000.. ($EPISODES episodes per cell), policy every 5 frames (sliding cache);
+#     the T=5 model also at T=1 and with the tumbling cache.
+# CPU only. Usage: scripts/exp_rolling_bottle.sh [run_dir] [seed] [T...]
+set -euo pipefail
+RUNS=${1:-/work/runs6}
+SEED=${2:-0}
+shift $(( $# > 2 ? 2 : $# )) || true
+TS=${*:-1 3 5}
+SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
+STEPS_A=${STEPS_A:-1500}
+STEPS_A2=${STEPS_A2:-4000}
+STEPS_B=${STEPS_B:-1500}
+EPISODES=${EPISODES:-100}
+mkdir -p "$RUNS/eval"
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant), PY
+DS=$RUNS/rb_ds$SFX
+BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
+
+# "pick up bottle": the tiny model's 56 prompt slots hold 40 state/format tokens + 16 characters
+[ -f "$DS/meta/info.json" ] || $PY -m streampi.cli record --task rolling_bottle --episodes 240 --out "$DS" --workers 2 \
+    --seed $((10000 * SEED)) --codec libx264 --crf 0 --perturb-std 0.02 --perturb-gripper-std 0.002 \
+    --instruction "pick up bottle" > "$RUNS/record$SFX.log" 2>&1
+
+A=$RUNS/a_t1$SFX
+[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames 1 --steps "$STEPS_A" \
+    --lr 7e-4 --warmup 30 --val-every 250 --save-every 250 --out "$A" > "$A.log" 2>&1
+A2=$RUNS/a2_t1$SFX
+[ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames 1 --steps "$STEPS_A2" \
+    --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
+
+for T in $TS; do
+  B=$RUNS/b_t$T$SFX
+  [ -f "$B/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames "$T" --init "$A2/final" \
+      --steps "$STEPS_B" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 --out "$B" > "$B.log" 2>&1 &
+done
+wait
+
+OPTS="--task rolling_bottle --episodes $EPISODES --workers 2 --no-progress --interval 5 --seed 100000"
+cell() {  # cell NAME T_MODEL FRAMES CACHE [extra eval flags]
+  local out=$RUNS/eval/rb${SFX}_$1
+  [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/b_t$2$SFX/final" --frames "$3" --cache "$4" "${@:5}" \
+      $OPTS --out "$out"
+}
+for T in $TS; do cell "t$T" "$T" "$T" sliding; done
+case " $TS " in *" 5 "*) cell t5x1 5 1 tumbling; cell t5t 5 5 tumbling ;; esac
