@@ -9,7 +9,9 @@
 #  B) from A, each T for $STEPS_B steps with the paper's sampling: history gaps delta ~ U{3..7} and temporal
 #     masking of the earliest k ~ U{0..T-1} frames (the train defaults);
 #  E) evaluation on seeds 100000.. ($EPISODES episodes per cell), policy every 5 frames (sliding cache);
-#     the T=5 model also at T=1 and with the tumbling cache.
+#     the T=5 model also at T=1 and with the tumbling cache;
+#  V) ablations ($VARIANTS, seed 0): stage B at T=5 with one change each: causal (causal attention inside a
+#     unit), d1 (fixed history gap 1, i.e. the last 5 consecutive frames), fixed (fixed gap 5, no masking).
 # CPU only. Usage: scripts/exp_rolling_bottle.sh [run_dir] [seed] [T...]
 set -euo pipefail
 RUNS=${1:-/work/runs6}
@@ -53,3 +55,21 @@ cell() {  # cell NAME T_MODEL FRAMES CACHE [extra eval flags]
 }
 for T in $TS; do cell "t$T" "$T" "$T" sliding; done
 case " $TS " in *" 5 "*) cell t5x1 5 1 tumbling; cell t5t 5 5 tumbling ;; esac
+
+for v in ${VARIANTS:-}; do
+  case $v in
+    causal) flags="--intra-unit causal" ;;
+    d1) flags="--interval fixed --delta 1" ;;
+    fixed) flags="--interval fixed --delta 5 --mask none" ;;
+    *) echo "unknown variant $v" >&2; exit 2 ;;
+  esac
+  V=$RUNS/b_$v$SFX
+  # shellcheck disable=SC2086  # $flags is a list of flags
+  [ -f "$V/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames 5 --init "$A2/final" \
+      --steps "$STEPS_B" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 $flags --out "$V" > "$V.log" 2>&1 &
+done
+wait
+for v in ${VARIANTS:-}; do
+  out=$RUNS/eval/rb${SFX}_$v
+  [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/b_$v$SFX/final" --frames 5 --cache sliding $OPTS --out "$out"
+done

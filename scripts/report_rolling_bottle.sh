@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Collects the rolling-bottle evaluations of scripts/exp_rolling_bottle.sh (both training seeds, the ablation
+# variants if run) into docs/results/rolling_bottle.{md,json,png}; the text above the table is $RUNS/notes_rb.md.
+# Cells that were not evaluated are left out. Usage: scripts/report_rolling_bottle.sh [run_dir]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUNS=${1:-/work/runs6}
+EVALS=""
+LOGS=""
+for sfx in "" _s1; do
+  for c in t1 t3 t5 t5x1 t5x3 t5t t5j; do [ -f "$RUNS/eval/rb${sfx}_$c.json" ] && EVALS="$EVALS $RUNS/eval/rb${sfx}_$c.json"; done
+  for d in a_t1 a2_t1 b_t1 b_t3 b_t5; do [ -f "$RUNS/$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d$sfx/train_log.jsonl"; done
+done
+for v in causal d1 fixed; do
+  [ -f "$RUNS/eval/rb_$v.json" ] && EVALS="$EVALS $RUNS/eval/rb_$v.json"
+  [ -f "$RUNS/b_$v/final/model.safetensors" ] && LOGS="$LOGS $RUNS/b_$v/train_log.jsonl"
+done
+# shellcheck disable=SC2086  # word splitting of the path lists is intended
+${PY:-.venv/bin/python} -m streampi.experiments report --name rolling_bottle --eval $EVALS --train-log $LOGS \
+    --notes-file "$RUNS/notes_rb.md"
