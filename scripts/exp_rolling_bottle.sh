@@ -12,12 +12,13 @@
 #     the T=5 model also at T=1 and with the tumbling cache;
 #  V) ablations ($VARIANTS, seed 0): stage B at T=5 with one change each: causal (causal attention inside a
 #     unit), d1 (fixed history gap 1, i.e. the last 5 consecutive frames), fixed (fixed gap 5, no masking).
-# CPU only. Usage: scripts/exp_rolling_bottle.sh [run_dir] [seed] [T...]
+# CPU only. Usage: scripts/exp_rolling_bottle.sh [run_dir] [seed] [T... | none]   (none: only the $VARIANTS)
 set -euo pipefail
 RUNS=${1:-/work/runs6}
 SEED=${2:-0}
 shift $(( $# > 2 ? 2 : $# )) || true
 TS=${*:-1 3 5}
+[ "$TS" = none ] && TS=""
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 STEPS_A=${STEPS_A:-1500}
 STEPS_A2=${STEPS_A2:-4000}
