@@ -33,15 +33,38 @@ def touch_split(result: dict) -> tuple[int, int] | None:
     return len(touched), sum(e["touched"][e["answer"]] and sum(e["touched"]) == 1 for e in touched)
 
 
+LONG_ROLL_CM = 10.0  # about the median roll of the evaluation seeds
+
+
+def roll_lengths(seeds: list[int]) -> list[float]:
+    """Rolling bottle: each seed's roll from launch to rest [cm], from the simulator (episodes are
+    deterministic per seed); for results recorded before the evaluation stored it."""
+    import sim
+
+    env = sim.make("rolling_bottle", seed=seeds[0], image_size=16)
+    try:
+        out = []
+        for s in seeds:
+            env.reset(seed=s)
+            out.append(env.roll_cm())
+        return out
+    finally:
+        env.close()
+
+
 def bottle_split(result: dict) -> dict | None:
-    """Rolling bottle: episodes in which an arm touched the bottle, raised it by more than 1 cm, and the
-    median closest approach of a grasp site to it (motor failures vs late or missed grasps); None for other tasks."""
+    """Rolling bottle: episodes in which an arm touched the bottle, raised it by more than 1 cm, the
+    median closest approach of a grasp site to it (motor failures vs late or missed grasps), and success
+    on short vs long rolls (where the bottle goes matters more on long ones); None for other tasks."""
     eps = result.get("episodes_detail") or []
     if not eps or "touched_bottle" not in eps[0]:
         return None
     closest = sorted(e["closest_cm"] for e in eps)
+    rolls = [e["roll_cm"] for e in eps] if "roll_cm" in eps[0] else roll_lengths([e["seed"] for e in eps])
+    long_ = [e["success"] for e, r in zip(eps, rolls) if r >= LONG_ROLL_CM]
+    short = [e["success"] for e, r in zip(eps, rolls) if r < LONG_ROLL_CM]
     return {"touched": sum(e["touched_bottle"] for e in eps), "raised_1cm": sum(e["max_rise_cm"] > 1 for e in eps),
-            "median_closest_cm": closest[len(closest) // 2]}
+            "median_closest_cm": closest[len(closest) // 2], "short_roll": [sum(short), len(short)], "long_roll": [sum(long_), len(long_)]}
 
 
 def outcome_text(result: dict) -> tuple[str, dict]:
@@ -52,8 +75,10 @@ def outcome_text(result: dict) -> tuple[str, dict]:
             {"touched_any": split[0], "touched_only_right": split[1]}
     bottle = bottle_split(result)
     if bottle:
+        (ks, ns), (kl, nl) = bottle["short_roll"], bottle["long_roll"]
         return (f"touched {bottle['touched']}/{result['episodes']}; raised >1 cm {bottle['raised_1cm']}; "
-                f"closest {bottle['median_closest_cm']} cm (median)"), bottle
+                f"closest {bottle['median_closest_cm']} cm (median); success on rolls < {LONG_ROLL_CM:.0f} cm {ks}/{ns}, "
+                f"longer {kl}/{nl}"), bottle
     return "–", {}
 
 

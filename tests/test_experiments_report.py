@@ -5,7 +5,7 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from streampi.experiments import report  # noqa: E402
+from streampi.experiments import report, roll_lengths  # noqa: E402
 
 
 def _checkpoint(tmp_path, name: str, frames: int):
@@ -52,8 +52,8 @@ def test_report_writes_table_json_and_plot(tmp_path, cells):
 
 def test_report_outcome_column_for_the_rolling_bottle(tmp_path):
     ck, log = _checkpoint(tmp_path, "b_t5", 5)
-    detail = [{"touched_bottle": t, "closest_cm": c, "max_rise_cm": r} for t, c, r in
-              [(True, 2.0, 6.0), (True, 4.0, 0.5), (False, 9.0, 0.0), (True, 3.0, 2.0)]]
+    detail = [{"seed": 100000 + i, "success": i == 0, "touched_bottle": t, "closest_cm": c, "max_rise_cm": r, "roll_cm": roll}
+              for i, (t, c, r, roll) in enumerate([(True, 2.0, 6.0, 5.0), (True, 4.0, 0.5, 12.0), (False, 9.0, 0.0, 20.0), (True, 3.0, 2.0, 8.0)])]
     r = {"config": {"checkpoint": str(ck), "frames": 5, "cache": "sliding", "interval": 5, "jitter": False, "seed": 100000},
          "successes": 1, "episodes": 4, "success_rate": 0.25, "wilson95": [0.05, 0.7], "by_swaps": {},
          "mean_policy_step_s": 0.02, "wall_s": 3.0, "command": "streampi eval --task rolling_bottle", "episodes_detail": detail}
@@ -61,6 +61,16 @@ def test_report_outcome_column_for_the_rolling_bottle(tmp_path):
     p.write_text(json.dumps(r))
     out = tmp_path / "results"
     report("rb", [p], [log], out_dir=out)
-    assert "touched 3/4; raised >1 cm 2; closest 4.0 cm (median)" in out.joinpath("rb.md").read_text()
+    assert "touched 3/4; raised >1 cm 2; closest 4.0 cm (median); success on rolls < 10 cm 1/2, longer 0/2" in out.joinpath("rb.md").read_text()
     cell = json.loads(out.joinpath("rb.json").read_text())["cells"][0]
     assert (cell["touched"], cell["raised_1cm"], cell["median_closest_cm"]) == (3, 2, 4.0)
+    assert cell["short_roll"] == [1, 2] and cell["long_roll"] == [0, 2]
+
+
+def test_roll_lengths_match_what_the_episode_stores():
+    import sim
+
+    env = sim.make("rolling_bottle", seed=7, image_size=16)
+    env.reset()
+    assert roll_lengths([7]) == [env.outcome()["roll_cm"]] and 3 < env.outcome()["roll_cm"] < 35
+    env.close()

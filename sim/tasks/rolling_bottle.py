@@ -107,7 +107,11 @@ class RollingBottle(TaskEnv):
 
     def outcome(self) -> dict:
         return {"touched_bottle": self.touched, "closest_cm": round(100 * self.closest, 1),
-                "max_rise_cm": round(100 * self.max_rise, 1)}
+                "max_rise_cm": round(100 * self.max_rise, 1), "roll_cm": self.roll_cm()}
+
+    def roll_cm(self) -> float:
+        """How far this episode's bottle rolls from its launch point to where it stops [cm]."""
+        return round(100 * float(np.linalg.norm(self.rest_pos[:2] - np.array(self.launch["start"]))), 1)
 
     def expert(self) -> "RollingBottleExpert":
         return RollingBottleExpert()
