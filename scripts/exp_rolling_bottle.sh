@@ -10,6 +10,8 @@
 #     masking of the earliest k ~ U{0..T-1} frames (the train defaults);
 #  E) evaluation on seeds 100000.. ($EPISODES episodes per cell), policy every 5 frames (sliding cache);
 #     the T=5 model also at T=1 and with the tumbling cache;
+#  B2) (STEPS_B2 > 0, the T list given) $STEPS_B2 more steps of B for each T: does a gap open with training?
+#     Evaluated as cells <T>_b2;
 #  V) ablations ($VARIANTS, seed 0): stage B at T=5 with one change each: causal (causal attention inside a
 #     unit), d1 (fixed history gap 1, i.e. the last 5 consecutive frames), fixed (fixed gap 5, no masking).
 # CPU only. Usage: scripts/exp_rolling_bottle.sh [run_dir] [seed] [T... | none]   (none: only the $VARIANTS)
@@ -23,6 +25,7 @@ SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 STEPS_A=${STEPS_A:-1500}
 STEPS_A2=${STEPS_A2:-4000}
 STEPS_B=${STEPS_B:-1500}
+STEPS_B2=${STEPS_B2:-0}
 EPISODES=${EPISODES:-100}
 mkdir -p "$RUNS/eval"
 . "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant), PY
@@ -56,6 +59,19 @@ cell() {  # cell NAME T_MODEL FRAMES CACHE [extra eval flags]
 }
 for T in $TS; do cell "t$T" "$T" "$T" sliding; done
 case " $TS " in *" 5 "*) cell t5x1 5 1 tumbling; cell t5t 5 5 tumbling ;; esac
+
+if [ "$STEPS_B2" -gt 0 ]; then
+  for T in $TS; do
+    B2=$RUNS/b2_t$T$SFX
+    [ -f "$B2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames "$T" --init "$RUNS/b_t$T$SFX/final" \
+        --steps "$STEPS_B2" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 --out "$B2" > "$B2.log" 2>&1 &
+  done
+  wait
+  for T in $TS; do
+    out=$RUNS/eval/rb${SFX}_t${T}_b2
+    [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/b2_t$T$SFX/final" --frames "$T" --cache sliding $OPTS --out "$out"
+  done
+fi
 
 for v in ${VARIANTS:-}; do
   case $v in
