@@ -11,7 +11,7 @@ for sfx in "" _s1; do
   for c in t1 t3 t5 t5x1 t5x3 t5t t5j t1_b2 t3_b2 t5_b2; do [ -f "$RUNS/eval/rb${sfx}_$c.json" ] && EVALS="$EVALS $RUNS/eval/rb${sfx}_$c.json"; done
   for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b2_t1 b2_t3 b2_t5; do [ -f "$RUNS/$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d$sfx/train_log.jsonl"; done
 done
-for v in causal d1 fixed; do
+for v in causal d1 fixed; do  # VARIANTS of exp_rolling_bottle.sh (seed 0)
   [ -f "$RUNS/eval/rb_$v.json" ] && EVALS="$EVALS $RUNS/eval/rb_$v.json"
   [ -f "$RUNS/b_$v/final/model.safetensors" ] && LOGS="$LOGS $RUNS/b_$v/train_log.jsonl"
 done
