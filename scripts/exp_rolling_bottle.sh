@@ -44,33 +44,30 @@ A2=$RUNS/a2_t1$SFX
 [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames 1 --steps "$STEPS_A2" \
     --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
 
-for T in $TS; do
-  B=$RUNS/b_t$T$SFX
-  [ -f "$B/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames "$T" --init "$A2/final" \
-      --steps "$STEPS_B" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 --out "$B" > "$B.log" 2>&1 &
-done
-wait
-
+# stage OUT FRAMES INIT STEPS [train flags...]: one run in the background from INIT (skipped when OUT is done)
+stage() {
+  local out=$1 frames=$2 init=$3 steps=$4
+  shift 4
+  [ -f "$out/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames "$frames" --init "$init" \
+      --steps "$steps" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 "$@" --out "$out" > "$out.log" 2>&1 &
+}
 OPTS="--task rolling_bottle --episodes $EPISODES --workers 2 --no-progress --interval 5 --seed 100000"
-cell() {  # cell NAME T_MODEL FRAMES CACHE [extra eval flags]
+# cell NAME RUN FRAMES CACHE [eval flags...]: evaluate $RUNS/RUN/final into $RUNS/eval/rb<seed>_NAME (skipped when done)
+cell() {
   local out=$RUNS/eval/rb${SFX}_$1
-  [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/b_t$2$SFX/final" --frames "$3" --cache "$4" "${@:5}" \
+  [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/$2/final" --frames "$3" --cache "$4" "${@:5}" \
       $OPTS --out "$out"
 }
-for T in $TS; do cell "t$T" "$T" "$T" sliding; done
-case " $TS " in *" 5 "*) cell t5x1 5 1 tumbling; cell t5t 5 5 tumbling ;; esac
+
+for T in $TS; do stage "$RUNS/b_t$T$SFX" "$T" "$A2/final" "$STEPS_B"; done
+wait
+for T in $TS; do cell "t$T" "b_t$T$SFX" "$T" sliding; done
+case " $TS " in *" 5 "*) cell t5x1 "b_t5$SFX" 1 tumbling; cell t5t "b_t5$SFX" 5 tumbling ;; esac
 
 if [ "$STEPS_B2" -gt 0 ]; then
-  for T in $TS; do
-    B2=$RUNS/b2_t$T$SFX
-    [ -f "$B2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames "$T" --init "$RUNS/b_t$T$SFX/final" \
-        --steps "$STEPS_B2" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 --out "$B2" > "$B2.log" 2>&1 &
-  done
+  for T in $TS; do stage "$RUNS/b2_t$T$SFX" "$T" "$RUNS/b_t$T$SFX/final" "$STEPS_B2"; done
   wait
-  for T in $TS; do
-    out=$RUNS/eval/rb${SFX}_t${T}_b2
-    [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/b2_t$T$SFX/final" --frames "$T" --cache sliding $OPTS --out "$out"
-  done
+  for T in $TS; do cell "t${T}_b2" "b2_t$T$SFX" "$T" sliding; done
 fi
 
 for v in ${VARIANTS:-}; do
@@ -80,13 +77,8 @@ for v in ${VARIANTS:-}; do
     fixed) flags="--interval fixed --delta 5 --mask none" ;;
     *) echo "unknown variant $v" >&2; exit 2 ;;
   esac
-  V=$RUNS/b_$v$SFX
   # shellcheck disable=SC2086  # $flags is a list of flags
-  [ -f "$V/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames 5 --init "$A2/final" \
-      --steps "$STEPS_B" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 $flags --out "$V" > "$V.log" 2>&1 &
+  stage "$RUNS/b_$v$SFX" 5 "$A2/final" "$STEPS_B" $flags
 done
 wait
-for v in ${VARIANTS:-}; do
-  out=$RUNS/eval/rb${SFX}_$v
-  [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/b_$v$SFX/final" --frames 5 --cache sliding $OPTS --out "$out"
-done
+for v in ${VARIANTS:-}; do cell "$v" "b_$v$SFX" 5 sliding; done
