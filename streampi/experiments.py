@@ -310,7 +310,7 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
         for f, k in picks.items():
             hits.setdefault(f, []).append(k == env.answer)
         episodes.append({"seed": seed, "answer": int(env.answer), "picks": {str(f): k for f, k in sorted(picks.items())},
-                         "touched": [bool(t) for t in env.touched]})
+                         **env.outcome()})
     env.close()
     return {"drive": drive, "perturb_std": noise, "interval": interval, "seeds": [seeds[0], seeds[-1]],
             "accuracy_by_frame": {str(f): float(np.mean(v)) for f, v in sorted(hits.items())}, "episodes": episodes}

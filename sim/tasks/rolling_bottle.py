@@ -47,6 +47,7 @@ class RollingBottle(TaskEnv):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._bottle_geom = np.array([self.sim.model.geom("bottle").id])
+        self._grasp_sites = np.array([self.sim.model.site(f"{arm}_grasp").id for arm in ("left", "right")])
         self._reset_outcome()
 
     def _reset_outcome(self) -> None:
@@ -58,8 +59,8 @@ class RollingBottle(TaskEnv):
         bottle = sim.body_pos("bottle")
         self.touched |= bool(self.arm_contacts(self._bottle_geom)[0])
         self.max_rise = max(self.max_rise, float(bottle[2] - RADIUS))
-        for arm in ("left", "right"):
-            self.closest = min(self.closest, float(np.linalg.norm(sim.site_pose(f"{arm}_grasp")[:3, 3] - bottle)))
+        grasp_to_bottle = np.linalg.norm(sim.data.site_xpos[self._grasp_sites] - bottle, axis=1)  # (2,) left, right
+        self.closest = min(self.closest, float(grasp_to_bottle.min()))
 
     def _randomize(self, rng: np.random.Generator, options: dict) -> None:
         self._reset_outcome()
