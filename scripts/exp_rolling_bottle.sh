@@ -12,6 +12,10 @@
 #     the T=5 model also at T=1 and with the tumbling cache;
 #  B2) (STEPS_B2 > 0, the T list given) $STEPS_B2 more steps of B for each T: does a gap open with training?
 #     Evaluated as cells <T>_b2;
+#  W) (VIEWS=3) the two wrist cameras join the front one. The weights take any number of views (each goes
+#     through the same ViT), so AW trains the single-frame model $STEPS_W more steps from A2 with 3 views,
+#     evaluates it on the selection seeds 300000.. ($SELECT episodes), and stages B, B2 and V start from AW
+#     instead of A2 with 3 views; their runs are named bw_*, their cells w_*;
 #  V) ablations ($VARIANTS, seed 0): stage B at T=5 with one change each: causal (causal attention inside a
 #     unit), d1 (fixed history gap 1, i.e. the last 5 consecutive frames), fixed (fixed gap 5, no masking).
 # CPU only. Usage: scripts/exp_rolling_bottle.sh [run_dir] [seed] [T... | none]   (none: only the $VARIANTS)
@@ -27,6 +31,9 @@ STEPS_A2=${STEPS_A2:-4000}
 STEPS_B=${STEPS_B:-1500}
 STEPS_B2=${STEPS_B2:-0}
 EPISODES=${EPISODES:-100}
+VIEWS=${VIEWS:-1}
+STEPS_W=${STEPS_W:-2000}
+SELECT=${SELECT:-30}
 mkdir -p "$RUNS/eval"
 . "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant), PY
 DS=$RUNS/rb_ds$SFX
@@ -44,12 +51,27 @@ A2=$RUNS/a2_t1$SFX
 [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames 1 --steps "$STEPS_A2" \
     --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
 
+INIT=$A2 B=b W="" VIEW_FLAGS=""
+if [ "$VIEWS" = 3 ]; then
+  VIEW_FLAGS="--overrides ${MODEL/num_views=1/num_views=3}"  # argparse keeps the last --overrides
+  AW=$RUNS/aw_t1$SFX
+  # shellcheck disable=SC2086  # $VIEW_FLAGS is a list of flags
+  [ -f "$AW/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $VIEW_FLAGS --threads 1 --frames 1 \
+      --steps "$STEPS_W" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A2/final" --resume \
+      --out "$AW" > "$AW.log" 2>&1
+  [ -f "$RUNS/eval/sel_aw$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$AW/final" --frames 1 --task rolling_bottle \
+      --episodes "$SELECT" --workers 2 --no-progress --interval 5 --seed 300000 --out "$RUNS/eval/sel_aw$SFX"
+  INIT=$AW B=bw W=w_
+elif [ "$VIEWS" != 1 ]; then
+  echo "VIEWS is 1 (front camera) or 3 (front + wrists), not $VIEWS" >&2; exit 2
+fi
+
 # stage OUT FRAMES INIT STEPS [train flags...]: one run in the background from INIT (skipped when OUT is done)
 stage() {
   local out=$1 frames=$2 init=$3 steps=$4
   shift 4
   [ -f "$out/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 1 --frames "$frames" --init "$init" \
-      --steps "$steps" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 "$@" --out "$out" > "$out.log" 2>&1 &
+      --steps "$steps" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 $VIEW_FLAGS "$@" --out "$out" > "$out.log" 2>&1 &
 }
 OPTS="--task rolling_bottle --episodes $EPISODES --workers 2 --no-progress --interval 5 --seed 100000"
 # cell NAME RUN FRAMES CACHE [eval flags...]: evaluate $RUNS/RUN/final into $RUNS/eval/rb<seed>_NAME (skipped when done)
@@ -59,15 +81,15 @@ cell() {
       $OPTS --out "$out"
 }
 
-for T in $TS; do stage "$RUNS/b_t$T$SFX" "$T" "$A2/final" "$STEPS_B"; done
+for T in $TS; do stage "$RUNS/${B}_t$T$SFX" "$T" "$INIT/final" "$STEPS_B"; done
 wait
-for T in $TS; do cell "t$T" "b_t$T$SFX" "$T" sliding; done
-case " $TS " in *" 5 "*) cell t5x1 "b_t5$SFX" 1 tumbling; cell t5t "b_t5$SFX" 5 tumbling ;; esac
+for T in $TS; do cell "${W}t$T" "${B}_t$T$SFX" "$T" sliding; done
+case " $TS " in *" 5 "*) cell "${W}t5x1" "${B}_t5$SFX" 1 tumbling; cell "${W}t5t" "${B}_t5$SFX" 5 tumbling ;; esac
 
 if [ "$STEPS_B2" -gt 0 ]; then
-  for T in $TS; do stage "$RUNS/b2_t$T$SFX" "$T" "$RUNS/b_t$T$SFX/final" "$STEPS_B2"; done
+  for T in $TS; do stage "$RUNS/${B}2_t$T$SFX" "$T" "$RUNS/${B}_t$T$SFX/final" "$STEPS_B2"; done
   wait
-  for T in $TS; do cell "t${T}_b2" "b2_t$T$SFX" "$T" sliding; done
+  for T in $TS; do cell "${W}t${T}_b2" "${B}2_t$T$SFX" "$T" sliding; done
 fi
 
 for v in ${VARIANTS:-}; do
@@ -78,7 +100,7 @@ for v in ${VARIANTS:-}; do
     *) echo "unknown variant $v" >&2; exit 2 ;;
   esac
   # shellcheck disable=SC2086  # $flags is a list of flags
-  stage "$RUNS/b_$v$SFX" 5 "$A2/final" "$STEPS_B" $flags
+  stage "$RUNS/${B}_$v$SFX" 5 "$INIT/final" "$STEPS_B" $flags
 done
 wait
-for v in ${VARIANTS:-}; do cell "$v" "b_$v$SFX" 5 sliding; done
+for v in ${VARIANTS:-}; do cell "$W$v" "${B}_$v$SFX" 5 sliding; done

@@ -77,6 +77,16 @@ def test_train_resume_and_init(dataset, tmp_path):
     assert all(torch.equal(a[k], d[k]) for k in a)
     assert json.loads((tmp_path / "d/final/config.json").read_text())["model"]["intra_unit"] == "causal"
 
+    # nor is the number of views: a front-camera checkpoint initialises a run that adds the wrist views
+    one_view = MICRO + ",num_views=1"
+    main(_args(dataset, tmp_path / "e", 1, "--frames", "1", "--overrides", one_view))
+    main(_args(dataset, tmp_path / "f", 1, "--init", str(tmp_path / "e/final"), "--lr", "0"))
+    e, f = load_file(tmp_path / "e/final/model.safetensors"), load_file(tmp_path / "f/final/model.safetensors")
+    assert e.keys() == f.keys() and all(torch.equal(e[k], f[k]) for k in e)
+    assert json.loads((tmp_path / "f/final/config.json").read_text())["model"]["num_views"] == 3
+    with pytest.raises(ValueError, match="config differs"):  # a real shape change is still refused
+        main(_args(dataset, tmp_path / "g", 1, "--init", str(tmp_path / "e/final"), "--overrides", MICRO + ",backbone__mlp_dim=48"))
+
 
 def test_ddp_two_processes_equal_one(dataset, tmp_path):
     main(_args(dataset, tmp_path / "single", 3))

@@ -1,8 +1,10 @@
 """Decode a dataset's videos once into uint8 memmaps, so CPU training never waits on a decoder.
 
 ``<cache_dir>/<camera>.npy`` holds (N, H, W, 3) uint8 indexed by the dataset's global frame index.
-A manifest records which dataset it was built from; a cache that does not match (or whose build
-was interrupted) is rebuilt.
+A manifest records which dataset and cameras it was built from. A cache from another state of the
+dataset (or whose build was interrupted) is rebuilt; one that lacks a camera gets only that camera
+decoded, so a front-camera run and a three-view run share one cache, and files another training is
+reading are never rewritten under it.
 """
 from __future__ import annotations
 
@@ -51,8 +53,14 @@ class FrameCache:
     @staticmethod
     def _build_locked(ds: LeRobotDataset, cache_dir: Path, cameras: tuple[str, ...], progress: bool) -> None:
         manifest_path = cache_dir / "manifest.json"
-        want = {"fingerprint": _fingerprint(ds), "cameras": list(cameras), "complete": True}
-        if manifest_path.exists() and json.loads(manifest_path.read_text()) == want:
+        fingerprint = _fingerprint(ds)
+        have: list[str] = []
+        if manifest_path.exists():
+            old = json.loads(manifest_path.read_text())
+            if old.get("fingerprint") == fingerprint and old.get("complete"):
+                have = list(old["cameras"])
+        missing = [cam for cam in cameras if cam not in have]
+        if not missing:
             return
         manifest_path.unlink(missing_ok=True)  # marks the cache incomplete until the end
         h, w = ds.image_shape
@@ -60,8 +68,8 @@ class FrameCache:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(cameras) * ds.num_episodes, desc="decoding videos", unit="ep")
-        for cam in cameras:
+            bar = tqdm(total=len(missing) * ds.num_episodes, desc="decoding videos", unit="ep")
+        for cam in missing:
             arr = np.lib.format.open_memmap(cache_dir / f"{cam}.npy", mode="w+", dtype=np.uint8, shape=(ds.num_frames, h, w, 3))
             for ep in range(ds.num_episodes):
                 a, b = ds.bounds[ep]
@@ -72,7 +80,8 @@ class FrameCache:
             del arr
         if bar is not None:
             bar.close()
-        manifest_path.write_text(json.dumps(want, indent=2))
+        done = {"fingerprint": fingerprint, "cameras": have + missing, "complete": True}
+        manifest_path.write_text(json.dumps(done, indent=2))
 
     @property
     def num_frames(self) -> int:
