@@ -8,12 +8,18 @@ RUNS=${1:-/work/runs6}
 EVALS=""
 LOGS=""
 for sfx in "" _s1; do
-  for c in t1 t3 t5 t5x1 t5x3 t5t t5j t1_b2 t3_b2 t5_b2; do [ -f "$RUNS/eval/rb${sfx}_$c.json" ] && EVALS="$EVALS $RUNS/eval/rb${sfx}_$c.json"; done
-  for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b2_t1 b2_t3 b2_t5; do [ -f "$RUNS/$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d$sfx/train_log.jsonl"; done
+  for w in "" w_; do  # front camera only; with the wrist cameras (VIEWS=3)
+    for c in t1 t3 t5 t5x1 t5x3 t5t t5j t1_b2 t3_b2 t5_b2; do
+      [ -f "$RUNS/eval/rb${sfx}_$w$c.json" ] && EVALS="$EVALS $RUNS/eval/rb${sfx}_$w$c.json"
+    done
+  done
+  for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b2_t1 b2_t3 b2_t5 aw_t1 bw_t1 bw_t3 bw_t5 bw2_t1 bw2_t3 bw2_t5; do
+    [ -f "$RUNS/$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d$sfx/train_log.jsonl"
+  done
 done
-for v in causal d1 fixed; do  # VARIANTS of exp_rolling_bottle.sh (seed 0)
-  [ -f "$RUNS/eval/rb_$v.json" ] && EVALS="$EVALS $RUNS/eval/rb_$v.json"
-  [ -f "$RUNS/b_$v/final/model.safetensors" ] && LOGS="$LOGS $RUNS/b_$v/train_log.jsonl"
+for v in causal d1 fixed; do  # VARIANTS of exp_rolling_bottle.sh (seed 0), front camera / with wrists
+  for w in "" w_; do [ -f "$RUNS/eval/rb_$w$v.json" ] && EVALS="$EVALS $RUNS/eval/rb_$w$v.json"; done
+  for b in b bw; do [ -f "$RUNS/${b}_$v/final/model.safetensors" ] && LOGS="$LOGS $RUNS/${b}_$v/train_log.jsonl"; done
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name rolling_bottle --eval $EVALS --train-log $LOGS \
