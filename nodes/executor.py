@@ -56,6 +56,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--no-collisions", action="store_true", help="skip arm-arm / arm-table checks of chunks")
     p.add_argument("--eager-collisions", action="store_true",
                    help="check every knot of a chunk on arrival (default: the knots due soon, the rest tick by tick)")
+    p.add_argument("--table-lift", type=float, default=0.0, metavar="M",
+                   help="raise a knot whose gripper touches the table by up to M metres instead of refusing the chunk")
     p.add_argument("--no-arrival-tick", action="store_true",
                    help="a new chunk waits for the next scheduled tick (default: one extra tick on arrival)")
     p.add_argument("--realtime", action="store_true",
@@ -199,7 +201,7 @@ def main(argv: list[str]) -> int:
     setup_logging(args.log_level, args.name or "executor")
     cfg = ExecutorConfig(control_hz=args.hz, merge=args.merge, watchdog_timeout=args.watchdog,
                          lookahead=args.lookahead, check_collisions=not args.no_collisions,
-                         collision_eager=args.eager_collisions)
+                         collision_eager=args.eager_collisions, table_lift=args.table_lift)
     sys.setswitchinterval(SWITCH_INTERVAL)
     node = Node.from_args(MANIFEST, args)
     node.install_signal_handlers()

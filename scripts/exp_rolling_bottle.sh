@@ -16,6 +16,9 @@
 #     through the same ViT), so AW trains the single-frame model $STEPS_W more steps from A2 with 3 views,
 #     evaluates it on the selection seeds 300000.. ($SELECT episodes), and stages B, B2 and V start from AW
 #     instead of A2 with 3 views; their runs are named bw_*, their cells w_*;
+#  L) (LIFT=<m>, e.g. 0.02) every evaluation with the executor's table lift: a knot that puts only a gripper
+#     into the table is raised up to LIFT metres instead of the chunk being refused (the grasp across a lying
+#     bottle leaves the fingertips 8 mm above the table). Cells get the suffix _lift;
 #  V) ablations ($VARIANTS, seed 0): stage B at T=5 with one change each: causal (causal attention inside a
 #     unit), d1 (fixed history gap 1, i.e. the last 5 consecutive frames), fixed (fixed gap 5, no masking).
 # CPU only. Usage: scripts/exp_rolling_bottle.sh [run_dir] [seed] [T... | none]   (none: only the $VARIANTS)
@@ -34,6 +37,9 @@ EPISODES=${EPISODES:-100}
 VIEWS=${VIEWS:-1}
 STEPS_W=${STEPS_W:-2000}
 SELECT=${SELECT:-30}
+LIFT=${LIFT:-0}
+LIFT_FLAGS="" LSFX=""
+[ "$LIFT" != 0 ] && LIFT_FLAGS="--table-lift $LIFT" LSFX=_lift
 mkdir -p "$RUNS/eval"
 . "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant), PY
 DS=$RUNS/rb_ds$SFX
@@ -59,8 +65,9 @@ if [ "$VIEWS" = 3 ]; then
   [ -f "$AW/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $VIEW_FLAGS --threads 1 --frames 1 \
       --steps "$STEPS_W" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A2/final" --resume \
       --out "$AW" > "$AW.log" 2>&1
-  [ -f "$RUNS/eval/sel_aw$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$AW/final" --frames 1 --task rolling_bottle \
-      --episodes "$SELECT" --workers 2 --no-progress --interval 5 --seed 300000 --out "$RUNS/eval/sel_aw$SFX"
+  # shellcheck disable=SC2086  # $LIFT_FLAGS is a list of flags
+  [ -f "$RUNS/eval/sel_aw$SFX$LSFX.json" ] || $PY -m streampi.cli eval --checkpoint "$AW/final" --frames 1 --task rolling_bottle \
+      --episodes "$SELECT" --workers 2 --no-progress --interval 5 --seed 300000 $LIFT_FLAGS --out "$RUNS/eval/sel_aw$SFX$LSFX"
   INIT=$AW B=bw W=w_
 elif [ "$VIEWS" != 1 ]; then
   echo "VIEWS is 1 (front camera) or 3 (front + wrists), not $VIEWS" >&2; exit 2
@@ -74,9 +81,10 @@ stage() {
       --steps "$steps" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 $VIEW_FLAGS "$@" --out "$out" > "$out.log" 2>&1 &
 }
 OPTS="--task rolling_bottle --episodes $EPISODES --workers 2 --no-progress --interval 5 --seed 100000"
-# cell NAME RUN FRAMES CACHE [eval flags...]: evaluate $RUNS/RUN/final into $RUNS/eval/rb<seed>_NAME (skipped when done)
+OPTS="$OPTS $LIFT_FLAGS"
+# cell NAME RUN FRAMES CACHE [eval flags...]: evaluate $RUNS/RUN/final into $RUNS/eval/rb<seed>_NAME<lift> (skipped when done)
 cell() {
-  local out=$RUNS/eval/rb${SFX}_$1
+  local out=$RUNS/eval/rb${SFX}_$1$LSFX
   [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/$2/final" --frames "$3" --cache "$4" "${@:5}" \
       $OPTS --out "$out"
 }

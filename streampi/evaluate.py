@@ -56,6 +56,7 @@ class EvalConfig:
     instruction: str | None = None  # default: the instruction the checkpoint was trained on
     videos: int = 0  # save the first N episodes' front-camera videos
     max_frames: int | None = None  # default: the task's episode length
+    table_lift: float = 0.0  # [m] executor: raise gripper-table knots up to this instead of refusing
     video_dir: str | None = None
 
 
@@ -100,10 +101,11 @@ def _run_one(seed: int) -> dict:
     import torch
 
     torch.manual_seed(seed)  # the flow-matching noise of this episode
-    rollout = RolloutConfig(max_frames=cfg.max_frames or env.max_steps, interval=cfg.interval, jitter=(3, 7) if cfg.jitter else None, executor=cfg.executor)
+    rollout = RolloutConfig(max_frames=cfg.max_frames or env.max_steps, interval=cfg.interval, jitter=(3, 7) if cfg.jitter else None, executor=cfg.executor,
+                            table_lift=cfg.table_lift)
     keep_video = seed - cfg.seed < cfg.videos
     res = run_episode(env, policy.step, rollout, np.random.default_rng(seed), record=keep_video)
-    out = {"seed": seed, "success": bool(res.success), "frames": res.frames, "rejected": res.rejected,
+    out = {"seed": seed, "success": bool(res.success), "frames": res.frames, "rejected": res.rejected, "table_lifts": res.table_lifts,
            "mean_step_s": float(np.mean(res.chunk_times)) if res.chunk_times else 0.0}
     for key in ("pattern", "answer"):
         if hasattr(env, key):
@@ -172,7 +174,7 @@ def markdown(result: dict, command: str) -> str:
         f"# eval {c['task']}: {Path(c['checkpoint']).as_posix()}",
         "",
         f"T={c['frames']}, interval={'U{3..7}' if c['jitter'] else c['interval']}, cache={c['cache']}, mode={c['mode']}, "
-        f"executor={c['executor']}, options={c['options']}, seeds {c['seed']}..{c['seed'] + c['episodes'] - 1}",
+        f"executor={c['executor']}{', table lift ' + str(c['table_lift']) + ' m' if c.get('table_lift') else ''}, options={c['options']}, seeds {c['seed']}..{c['seed'] + c['episodes'] - 1}",
         "",
         f"**success {result['successes']}/{result['episodes']} = {100 * result['success_rate']:.1f} %** "
         f"(95 % Wilson interval {100 * lo:.1f}–{100 * hi:.1f} %)",
@@ -199,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", choices=["stream", "recompute"], default="stream")
     ap.add_argument("--jitter", action="store_true", help="test-time interval jitter: δ ~ U{3..7} per policy call")
     ap.add_argument("--no-executor", action="store_true")
+    ap.add_argument("--table-lift", type=float, default=0.0, metavar="M",
+                    help="executor: raise a knot whose gripper touches the table by up to M metres instead of refusing the chunk")
     ap.add_argument("--seed", type=int, default=EVAL_SEED0)
     ap.add_argument("--option", action="append", default=[], type=sim.option_arg, metavar="KEY=VALUE")
     ap.add_argument("--instruction", default=None)
@@ -213,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or Path(args.checkpoint) / f"eval_{args.task}_T{args.frames}_{args.cache}{'_jitter' if args.jitter else ''}")
     cfg = EvalConfig(args.checkpoint, args.task, episodes=args.episodes, frames=args.frames, interval=args.interval, cache=args.cache,
                      mode=args.mode, jitter=args.jitter, executor=not args.no_executor, seed=args.seed,
-                     options=tuple(sorted(args.option)), instruction=args.instruction,
+                     options=tuple(sorted(args.option)), instruction=args.instruction, table_lift=args.table_lift,
                      videos=args.videos, video_dir=str(out) + "_videos" if args.videos else None)
     result = evaluate(cfg, args.workers, progress=not args.no_progress)
     command = "streampi eval " + " ".join(argv)

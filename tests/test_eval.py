@@ -42,13 +42,14 @@ def test_record_train_eval_round_trip(tmp_path):
 
     prefix = tmp_path / "eval" / "sg"
     rc = eval_main(["--checkpoint", str(ckpt), "--task", "shell_game", "--episodes", "2", "--frames", "3", "--interval", "3",
-                    "--cache", "tumbling", "--option", "level=touch", "--out", str(prefix), "--no-progress", "--videos", "1"])
+                    "--cache", "tumbling", "--option", "level=touch", "--out", str(prefix), "--no-progress", "--videos", "1", "--table-lift", "0.02"])
     assert rc == 0
     result = json.loads(prefix.with_suffix(".json").read_text())
     assert result["episodes"] == 2 and 0.0 <= result["success_rate"] <= 1.0
     assert result["episodes_detail"][0]["frames"] == 135  # a full shell-game episode (4.5 s)
     assert (tmp_path / "eval" / "sg_videos" / "episode_100000.mp4").exists()
-    assert "Wilson" in prefix.with_suffix(".md").read_text()
+    assert "Wilson" in prefix.with_suffix(".md").read_text() and "table lift 0.02 m" in prefix.with_suffix(".md").read_text()
+    assert result["config"]["table_lift"] == 0.02 and all(e["table_lifts"] >= 0 for e in result["episodes_detail"])
 
     # sliding cache + test-time jitter, short episodes
     res = evaluate(EvalConfig(str(ckpt), "shell_game", episodes=1, frames=3, cache="sliding", jitter=True,

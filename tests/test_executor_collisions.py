@@ -153,3 +153,47 @@ def test_a_knot_found_colliding_by_a_tick_is_where_the_plan_ends():
 def test_collision_lead_is_validated():
     with pytest.raises(ValueError):
         ExecutorConfig(collision_lead=-0.1)
+
+
+def _right_gripper_at(z: float) -> np.ndarray:
+    """(14,) HOME with the right arm's grasp point at height ``z`` [m] above the table top (z = 0),
+    fingers down and open across a bottle lying along x (the rolling bottle's grasp)."""
+    from sim.experts import across_grasp
+
+    q = HOME.copy()
+    q[7:13] = across_grasp("right", np.array([0.32, -0.12, z]), [0.0, 1.0], HOME[7:13])
+    q[13] = 0.07
+    return q
+
+
+def test_table_lift_raises_a_gripper_knot_out_of_the_table_instead_of_refusing(checker):
+    pressed = _right_gripper_at(0.012)  # 2.2 cm pads: the fingertips 1 cm below the table top
+    pairs = checker.kin.collisions(pressed)
+    assert pairs and all("table" in p and "right_finger" in " ".join(p) for p in pairs)
+    acts = np.stack([HOME + (pressed - HOME) * s for s in np.linspace(0, 1, 20)] + [pressed] * 10)
+
+    strict = ChunkExecutor(ExecutorConfig(merge="latest", collision_eager=True), kinematics=checker)
+    strict.tick(0.0, HOME)
+    assert not strict.submit(chunk(acts, 0.0, DT)) and strict.counters["rejected_collision"] == 1
+
+    ex = ChunkExecutor(ExecutorConfig(merge="latest", collision_eager=True, table_lift=0.02, watchdog_timeout=5.0), kinematics=checker)
+    rec = Recorder(ex)
+    rec.tick(0.0, HOME)
+    assert ex.submit(chunk(acts, 0.0, DT))
+    assert ex.counters["table_lifts"] >= 10 and not ex.counters["rejected_collision"]
+    for k in range(1, 400):
+        rec.tick(k * PERIOD)
+    _, q = rec.arrays()
+    assert not any(checker.collides(row) for row in q[::10])
+    end = checker.kin.fk("right", q[-1, 7:13], "grasp")
+    want = checker.kin.fk("right", pressed[7:13], "grasp")
+    lift = end[2, 3] - want[2, 3]
+    assert 0.0 < lift <= 0.02 + 1e-6  # raised by the least step that clears, not more than the cap
+    np.testing.assert_allclose(end[:2, 3], want[:2, 3], atol=2e-3)  # straight up
+    np.testing.assert_allclose(end[:3, :3], want[:3, :3], atol=2e-2)  # orientation kept
+
+    # what the lift may not fix is still refused: too deep for the cap, or another pair colliding
+    assert checker.lift_off_table(_right_gripper_at(-0.01), max_lift=0.01, step=0.005) is None
+    deep = ChunkExecutor(ExecutorConfig(merge="latest", collision_eager=True, table_lift=0.005), kinematics=checker)
+    deep.tick(0.0, HOME)
+    assert not deep.submit(chunk(acts, 0.0, DT)) and deep.counters["rejected_collision"] == 1

@@ -46,6 +46,12 @@ class ExecutorConfig:
     collision_lead: float = 0.3
     collision_eager: bool = False  # check every knot of a chunk in submit (slower first command)
     cartesian: bool = False  # chunks hold per arm [x, y, z, rx, ry, rz, gripper] (rotation vector)
+    # [m] a knot whose only collisions are a gripper (palm or fingers) with the table has that arm's grasp
+    # point raised, orientation kept, by the least multiple of table_lift_step up to this that clears it,
+    # instead of the chunk being refused (0 = off: refuse). Grasping something that lies on the table puts
+    # the fingertips millimetres above it, well inside a learned policy's error (rolling bottle: 4 mm).
+    table_lift: float = 0.0
+    table_lift_step: float = 0.005
 
     def __post_init__(self) -> None:
         if self.merge not in ("latest", "linear", "ensemble"):
@@ -56,6 +62,8 @@ class ExecutorConfig:
             raise ValueError("crossfade_steps, ensemble_chunks and collision_stride must be >= 1")
         if self.collision_lead < 0:
             raise ValueError("collision_lead must be >= 0")
+        if self.table_lift < 0 or self.table_lift_step <= 0:
+            raise ValueError("table_lift must be >= 0 and table_lift_step > 0")
         if not 0.0 < self.limit_scale <= 1.0:
             raise ValueError("limit_scale must be in (0, 1]")
 

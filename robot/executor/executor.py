@@ -133,6 +133,8 @@ class ChunkExecutor:
                 if self._estop_reason is not None:  # latched while we were validating
                     raise ChunkRejected("estop", f"e-stop latched ({self._estop_reason})")
                 t_merge = times[0] if now is None else now
+                if self.cfg.table_lift > 0 and self._checking():
+                    actions = self._lift_off_table(actions)
                 new = Plan(times, actions)
                 plan = self._merge(new, t_merge, dt)
                 n = len(plan.times)
@@ -210,6 +212,20 @@ class ChunkExecutor:
         ``collision_lead`` past the latest time that tick can sample, and one more (its tangent)."""
         t = now + self.cfg.max_step + self.cfg.blend + self.cfg.lookahead + self.cfg.collision_lead
         return min(int(np.searchsorted(plan.times, t, side="left")) + 2, len(plan.times))
+
+    def _lift_off_table(self, actions: np.ndarray) -> np.ndarray:
+        """``actions`` (H, 14) with each knot that puts only a gripper into the table raised clear of it
+        (``table_lift``; counted as ``table_lifts``). Knots it cannot fix stay for the check to refuse."""
+        out = actions
+        for i in range(len(actions)):
+            if not self._kin.collides(actions[i]):
+                continue
+            lifted = self._kin.lift_off_table(actions[i], self.cfg.table_lift, self.cfg.table_lift_step)
+            if lifted is not None:
+                out = actions.copy() if out is actions else out
+                out[i] = np.clip(lifted, self.lower, self.upper)
+                self.counters["table_lifts"] += 1
+        return out
 
     def _first_collision(self, plan: Plan, start: int, stop: int) -> int | None:
         """Index of the first colliding knot in [start, stop) (every ``collision_stride``-th knot and

@@ -13,6 +13,9 @@ from robot.kinematics import TwoArmKinematics
 from streampi.types import ARMS, STATE_DIM, arm_slice
 
 
+GRIPPER_LINKS = ("link6", "finger1", "finger2")  # link6 carries the palm
+
+
 class TwoArmChecker:
     def __init__(self, kinematics: TwoArmKinematics | None = None, frame: str = "grasp") -> None:
         self.kin = kinematics or TwoArmKinematics()
@@ -49,3 +52,32 @@ class TwoArmChecker:
             t = self.kin.fk(arm, np.asarray(q14, dtype=np.float64)[s][:6], self.frame)
             out[s] = np.concatenate([t[:3, 3], pin.log3(t[:3, :3]), [q14[s][6]]])
         return out
+
+    def lift_off_table(self, q14: np.ndarray, max_lift: float, step: float) -> np.ndarray | None:
+        """``q14`` with the grasp point of every arm whose gripper touches the table raised, orientation
+        kept, by the least multiple of ``step`` up to ``max_lift`` [m] that clears every collision; None
+        if any other pair collides (arm-arm, a link above the wrist on the table) or no such lift clears."""
+        q = np.asarray(q14, dtype=np.float64)
+        arms = set()
+        for a, b in self.kin.collisions(q):
+            if "table" not in (a, b):
+                return None
+            arm, part = (b if a == "table" else a).split("_", 1)
+            if part not in GRIPPER_LINKS:
+                return None
+            arms.add(arm)
+        if not arms:
+            return q.copy()
+        for k in range(1, int(round(max_lift / step)) + 1):
+            out = q.copy()
+            for arm in sorted(arms):
+                joints = slice(arm_slice(arm).start, arm_slice(arm).start + 6)
+                target = self.kin.fk(arm, q[joints], self.frame)
+                target[2, 3] += k * step  # world z is up
+                res = self.kin.ik(arm, target, q[joints], self.frame)
+                if not res.success:
+                    return None
+                out[joints] = res.q
+            if not self.kin.in_collision(out):
+                return out
+        return None

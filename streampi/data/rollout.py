@@ -43,6 +43,7 @@ class RolloutConfig:
     # Clip chunks to the joint / gripper limits before submitting: a learned policy overshoots
     # them slightly (e.g. gripper 0.08 m for "fully open"), which the executor would refuse.
     clip_to_limits: bool = True
+    table_lift: float = 0.0  # [m] the executor's ExecutorConfig.table_lift (0 = refuse gripper-table knots)
     stop_on_success: bool = True
     extra_frames: int = 0  # frames kept after success (lets a recorded demo show the outcome)
     perturb_std: float = 0.0  # [rad] std of the executed offset per arm joint (0 = off); see the module doc
@@ -59,6 +60,7 @@ class RolloutResult:
     actions: list[np.ndarray] = field(default_factory=list)
     chunk_times: list[float] = field(default_factory=list)  # seconds per chunk request
     rejected: int = 0
+    table_lifts: int = 0  # knots the executor raised out of the table (RolloutConfig.table_lift)
 
 
 def perturbation_scale(cfg: RolloutConfig) -> np.ndarray:
@@ -89,7 +91,7 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
         from robot.executor import ChunkExecutor
         from robot.executor.config import ExecutorConfig
 
-        executor = ChunkExecutor(ExecutorConfig(control_hz=cfg.control_hz, lookahead=cfg.lookahead))
+        executor = ChunkExecutor(ExecutorConfig(control_hz=cfg.control_hz, lookahead=cfg.lookahead, table_lift=cfg.table_lift))
         executor.tick(sim.time, sim.joint_state())
     result = RolloutResult(success=False, frames=0)
     if record:
@@ -138,4 +140,6 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
             result.success = True
         if cfg.stop_on_success and success_at is not None and f - success_at >= cfg.extra_frames:
             break
+    if executor is not None:
+        result.table_lifts = executor.counters["table_lifts"]
     return result
