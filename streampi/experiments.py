@@ -17,10 +17,13 @@ from streampi.bench.report import RESULTS_DIR, format_table, machine
 
 def _label(r: dict) -> str:
     c = r["config"]
-    train = json.loads((Path(c["checkpoint"]) / "config.json").read_text()).get("extra", {}).get("train", {})
+    ckpt = json.loads((Path(c["checkpoint"]) / "config.json").read_text())
+    train = ckpt.get("extra", {}).get("train", {})
     spacing = "δ~U{3..7}" if c["jitter"] else f"δ={c.get('interval', 5)}"  # frames between policy steps
     run = Path(c["checkpoint"]).parent.name
-    return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']} {spacing}"
+    views = ckpt.get("model", {}).get("num_views", 1)
+    extra = (f", {views} views" if views > 1 else "") + (f", lift {100 * c['table_lift']:g} cm" if c.get("table_lift") else "")
+    return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']} {spacing}{extra}"
 
 
 def touch_split(result: dict) -> tuple[int, int] | None:

@@ -8,10 +8,11 @@ pytest.importorskip("matplotlib")
 from streampi.experiments import report, roll_lengths  # noqa: E402
 
 
-def _checkpoint(tmp_path, name: str, frames: int):
+def _checkpoint(tmp_path, name: str, frames: int, views: int = 1):
     ck = tmp_path / name / "final"
     ck.mkdir(parents=True)
-    (ck / "config.json").write_text(json.dumps({"extra": {"train": {"frames": frames, "steps": 600, "seed": 0, "train_wall_s": 12.5}}}))
+    train = {"frames": frames, "steps": 600, "seed": 0, "train_wall_s": 12.5}
+    (ck / "config.json").write_text(json.dumps({"model": {"num_views": views}, "extra": {"train": train}}))
     log = tmp_path / name / "train_log.jsonl"
     log.write_text("".join(json.dumps(r) + "\n" for r in [{"step": 10, "loss": 0.5}, {"step": 20, "loss": 0.2, "val_loss": 0.3}]))
     return ck, log
@@ -51,16 +52,18 @@ def test_report_writes_table_json_and_plot(tmp_path, cells):
 
 
 def test_report_outcome_column_for_the_rolling_bottle(tmp_path):
-    ck, log = _checkpoint(tmp_path, "b_t5", 5)
+    ck, log = _checkpoint(tmp_path, "bw_t5", 5, views=3)
     detail = [{"seed": 100000 + i, "success": i == 0, "touched_bottle": t, "closest_cm": c, "max_rise_cm": r, "roll_cm": roll}
               for i, (t, c, r, roll) in enumerate([(True, 2.0, 6.0, 5.0), (True, 4.0, 0.5, 12.0), (False, 9.0, 0.0, 20.0), (True, 3.0, 2.0, 8.0)])]
-    r = {"config": {"checkpoint": str(ck), "frames": 5, "cache": "sliding", "interval": 5, "jitter": False, "seed": 100000},
+    r = {"config": {"checkpoint": str(ck), "frames": 5, "cache": "sliding", "interval": 5, "jitter": False, "seed": 100000,
+                    "table_lift": 0.02},
          "successes": 1, "episodes": 4, "success_rate": 0.25, "wilson95": [0.05, 0.7], "by_swaps": {},
          "mean_policy_step_s": 0.02, "wall_s": 3.0, "command": "streampi eval --task rolling_bottle", "episodes_detail": detail}
     p = tmp_path / "eval_rb.json"
     p.write_text(json.dumps(r))
     out = tmp_path / "results"
     report("rb", [p], [log], out_dir=out)
+    assert "| bw_t5: train T=5, 600 steps → eval T=5 sliding δ=5, 3 views, lift 2 cm |" in out.joinpath("rb.md").read_text()
     assert "touched 3/4; raised >1 cm 2; closest 4.0 cm (median); success on rolls < 10 cm 1/2, longer 0/2" in out.joinpath("rb.md").read_text()
     cell = json.loads(out.joinpath("rb.json").read_text())["cells"][0]
     assert (cell["touched"], cell["raised_1cm"], cell["median_closest_cm"]) == (3, 2, 4.0)
