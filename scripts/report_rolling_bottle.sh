@@ -10,7 +10,9 @@ LOGS=""
 for sfx in "" _s1; do
   for w in "" w_; do  # front camera only; with the wrist cameras (VIEWS=3)
     for c in t1 t3 t5 t5x1 t5x3 t5t t5j t1_b2 t3_b2 t5_b2; do
-      [ -f "$RUNS/eval/rb${sfx}_$w$c.json" ] && EVALS="$EVALS $RUNS/eval/rb${sfx}_$w$c.json"
+      for l in "" _lift; do  # strict executor; with the table lift (LIFT=...)
+        [ -f "$RUNS/eval/rb${sfx}_$w$c$l.json" ] && EVALS="$EVALS $RUNS/eval/rb${sfx}_$w$c$l.json"
+      done
     done
   done
   for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b2_t1 b2_t3 b2_t5 aw_t1 bw_t1 bw_t3 bw_t5 bw2_t1 bw2_t3 bw2_t5; do
