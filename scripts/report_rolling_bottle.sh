@@ -5,6 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS=${1:-/work/runs6}
+export MUJOCO_GL=${MUJOCO_GL:-egl}  # the report rebuilds old episodes' roll lengths in the simulator
 EVALS=""
 LOGS=""
 for sfx in "" _s1; do
