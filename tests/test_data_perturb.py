@@ -10,8 +10,8 @@ SHELL = (("level", "touch"), ("swaps", "none"))
 
 def _hold(perturb_std: float):
     # frames 0-11: the ball is being covered, the expert holds the ready pose
-    job = RecordJob("shell_game", 3, 64, SHELL, RolloutConfig(max_frames=12, stop_on_success=False, perturb_std=perturb_std),
-                    keep_failed=True)
+    rollout = RolloutConfig(max_frames=12, stop_on_success=False, perturb_std=perturb_std, table_lift=0.02 if perturb_std else 0.0)
+    job = RecordJob("shell_game", 3, 64, SHELL, rollout, keep_failed=True)
     _, ep, _ = record_one(job)
     return ep
 
@@ -24,6 +24,8 @@ def test_perturbed_hold_keeps_clean_labels():
     assert np.abs(noisy.state[6:] - q0).max() > 0.01  # the arms were pushed off the pose ...
     assert np.abs(noisy.action - q0).max() < 1e-6  # ... and the labels still say "hold the ready pose"
     assert noisy.extra["perturb_std"] == 0.03
+    assert (noisy.extra["table_lift"], clean.extra["table_lift"]) == (0.02, 0.0)  # what the executor was allowed
+    assert noisy.extra["table_lifts"] == 0  # a hold in the air touches no table
 
 
 def test_perturbation_scale_separates_grippers():

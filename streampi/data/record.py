@@ -106,6 +106,7 @@ def record_one(job: RecordJob) -> tuple[int, Episode | None, dict]:
             action=np.stack(res.actions),
             task=job.instruction or env.instruction,
             extra={"seed": job.seed, "success": bool(res.success), "perturb_std": job.rollout.perturb_std,
+                   "table_lift": job.rollout.table_lift, "table_lifts": res.table_lifts,
                    "driver": job.driver.checkpoint if job.driver else "expert", **episode_info(env)},
         )
         return job.seed, ep, stats
@@ -180,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="noise injection: the arms execute the expert's chunks plus a slow random joint offset of this std [rad] "
                          "while the labels stay the expert's (DART-style; 0 = off)")
     ap.add_argument("--perturb-gripper-std", type=float, default=0.002, help="the same for the grippers [m]")
+    ap.add_argument("--table-lift", type=float, default=0.0, metavar="M",
+                    help="executor: raise a knot whose gripper touches the table by up to M metres instead of refusing the chunk "
+                         "(fewer perturbed grasps of lying objects lost)")
     ap.add_argument("--driver", metavar="CHECKPOINT", default=None,
                     help="DAgger: this policy moves the arms, the expert's chunks are recorded as labels (episodes kept whatever the outcome)")
     ap.add_argument("--driver-frames", type=int, default=5)
@@ -191,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     options = dict(args.option)
     rollout = RolloutConfig(max_frames=0, interval=args.interval, executor=not args.no_executor, stop_on_success=False,
-                            perturb_std=args.perturb_std, perturb_gripper_std=args.perturb_gripper_std)
+                            perturb_std=args.perturb_std, perturb_gripper_std=args.perturb_gripper_std, table_lift=args.table_lift)
     summary = record(args.task, args.episodes, args.out, args.workers, args.seed, args.image_size, options, rollout,
                      args.codec, args.resume, args.instruction, crf=args.crf,
                      driver=DriverSpec(args.driver, args.driver_frames, args.driver_cache) if args.driver else None)
