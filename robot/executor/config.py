@@ -49,7 +49,7 @@ class ExecutorConfig:
     # [m] a knot whose only collisions are a gripper (palm or fingers) with the table has that arm's grasp
     # point raised, orientation kept, by the least multiple of table_lift_step up to this that clears it,
     # instead of the chunk being refused (0 = off: refuse). Grasping something that lies on the table puts
-    # the fingertips millimetres above it, well inside a learned policy's error (rolling bottle: 4 mm).
+    # the fingertips millimetres above it, well inside a learned policy's error (rolling bottle: 8 mm).
     table_lift: float = 0.0
     table_lift_step: float = 0.005
 
