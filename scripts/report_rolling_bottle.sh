@@ -21,7 +21,9 @@ for sfx in "" _s1; do
   done
 done
 for v in causal d1 fixed; do  # VARIANTS of exp_rolling_bottle.sh (seed 0), front camera / with wrists
-  for w in "" w_; do [ -f "$RUNS/eval/rb_$w$v.json" ] && EVALS="$EVALS $RUNS/eval/rb_$w$v.json"; done
+  for w in "" w_; do
+    for l in "" _lift; do [ -f "$RUNS/eval/rb_$w$v$l.json" ] && EVALS="$EVALS $RUNS/eval/rb_$w$v$l.json"; done
+  done
   for b in b bw; do [ -f "$RUNS/${b}_$v/final/model.safetensors" ] && LOGS="$LOGS $RUNS/${b}_$v/train_log.jsonl"; done
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
