@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 import importlib
 
-TASKS: tuple[str, ...] = ("shell_game", "rolling_bottle", "cup_sleeve", "pen_bottle")
-_CLASSES = {"shell_game": "ShellGame", "rolling_bottle": "RollingBottle", "cup_sleeve": "CupSleeve",
+TASKS: tuple[str, ...] = ("shell_game", "rolling_bottle", "rolling_ball", "cup_sleeve", "pen_bottle")
+_CLASSES = {"shell_game": "ShellGame", "rolling_bottle": "RollingBottle", "rolling_ball": "RollingBall", "cup_sleeve": "CupSleeve",
             "pen_bottle": "PenBottle"}
 
 

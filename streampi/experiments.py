@@ -70,6 +70,23 @@ def bottle_split(result: dict) -> dict | None:
             "median_closest_cm": closest[len(closest) // 2], "short_roll": [sum(short), len(short)], "long_roll": [sum(long_), len(long_)]}
 
 
+STRAIGHT_CM = 4.0  # rolling ball: a ball that drifts less than this sideways is caught by going straight ahead
+
+
+def ball_split(result: dict) -> dict | None:
+    """Rolling ball: episodes in which an arm touched the ball, the median closest approach of a grasp site
+    to it in time, and success on near-straight rolls (sideways drift < STRAIGHT_CM: a policy that ignores
+    the heading still meets them) vs angled ones (where the heading decides); None for other tasks."""
+    eps = result.get("episodes_detail") or []
+    if not eps or "drift_cm" not in eps[0]:
+        return None
+    closest = sorted(e["closest_cm"] for e in eps)
+    straight = [e["success"] for e in eps if e["drift_cm"] < STRAIGHT_CM]
+    angled = [e["success"] for e in eps if e["drift_cm"] >= STRAIGHT_CM]
+    return {"touched": sum(e["touched_ball"] for e in eps), "median_closest_cm": closest[len(closest) // 2],
+            "straight": [sum(straight), len(straight)], "angled": [sum(angled), len(angled)]}
+
+
 def outcome_text(result: dict) -> tuple[str, dict]:
     """The table's outcome column and its JSON fields, for the task the result comes from."""
     split = touch_split(result)
@@ -82,6 +99,11 @@ def outcome_text(result: dict) -> tuple[str, dict]:
         return (f"touched {bottle['touched']}/{result['episodes']}; raised >1 cm {bottle['raised_1cm']}; "
                 f"closest {bottle['median_closest_cm']} cm (median); success on rolls < {LONG_ROLL_CM:.0f} cm {ks}/{ns}, "
                 f"longer {kl}/{nl}"), bottle
+    ball = ball_split(result)
+    if ball:
+        (ks, ns), (ka, na) = ball["straight"], ball["angled"]
+        return (f"touched {ball['touched']}/{result['episodes']}; closest {ball['median_closest_cm']} cm (median); "
+                f"success on drifts < {STRAIGHT_CM:.0f} cm {ks}/{ns}, larger {ka}/{na}"), ball
     return "–", {}
 
 

@@ -77,3 +77,17 @@ def test_touch_split_separates_no_touch_from_wrong_cup():
            {"answer": 2, "touched": [False, False, False]}]  # reached none
     assert touch_split({"episodes_detail": eps}) == (3, 1)
     assert touch_split({"episodes_detail": [{"success": True}]}) is None
+
+
+def test_ball_split_separates_straight_from_angled_rolls():
+    from streampi.experiments import STRAIGHT_CM, ball_split, outcome_text
+
+    eps = [{"success": True, "touched_ball": True, "closest_cm": 2.0, "drift_cm": 1.0},
+           {"success": False, "touched_ball": True, "closest_cm": 6.0, "drift_cm": STRAIGHT_CM},  # angled
+           {"success": True, "touched_ball": False, "closest_cm": 4.5, "drift_cm": 9.0},
+           {"success": False, "touched_ball": False, "closest_cm": 12.0, "drift_cm": 2.0}]
+    split = ball_split({"episodes_detail": eps})
+    assert split == {"touched": 2, "median_closest_cm": 6.0, "straight": [1, 2], "angled": [1, 2]}
+    text, fields = outcome_text({"episodes": 4, "episodes_detail": eps})
+    assert fields == split and "touched 2/4" in text and "1/2" in text
+    assert ball_split({"episodes_detail": [{"success": True}]}) is None

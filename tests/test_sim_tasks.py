@@ -34,7 +34,7 @@ def env(request):
 
 
 def test_registry():
-    assert sim.TASKS == ("shell_game", "rolling_bottle", "cup_sleeve", "pen_bottle")
+    assert sim.TASKS == ("shell_game", "rolling_bottle", "rolling_ball", "cup_sleeve", "pen_bottle")
     with pytest.raises(ValueError):
         sim.make("no_such_task")
 

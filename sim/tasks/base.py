@@ -115,6 +115,17 @@ class TaskEnv:
         self.sim.data.qpos[adr + 3: adr + 7] = quat
         self.sim.data.qvel[vadr: vadr + 6] = 0.0 if vel is None else vel
 
+    def simulate_ahead(self, stop, max_time: float) -> tuple[mujoco.MjData, float]:
+        """Step a copy of the world (arms holding their pose) until ``stop(data)`` or ``max_time``
+        seconds: (the copy, its time since now). Lets a task know at reset where its objects go."""
+        m, d = self.sim.model, mujoco.MjData(self.sim.model)
+        mujoco.mj_copyData(d, m, self.sim.data)
+        t = 0.0
+        while t < max_time and not stop(d):
+            mujoco.mj_step(m, d)
+            t += m.opt.timestep
+        return d, t
+
     def geom_ids(self, prefix: str) -> np.ndarray:
         """Ids of every geom whose body name starts with ``prefix``."""
         m = self.sim.model

@@ -84,18 +84,10 @@ class RollingBottle(TaskEnv):
 
     def _predict_rest(self) -> None:
         """Roll a copy of the world forward (arms holding still) to find where the bottle stops."""
-        m, d = self.sim.model, mujoco.MjData(self.sim.model)
-        mujoco.mj_copyData(d, m, self.sim.data)
-        vadr = m.joint("bottle_free").dofadr[0]
-        t = 0.0
-        while t < 3.0:
-            mujoco.mj_step(m, d)
-            t += m.opt.timestep
-            if np.linalg.norm(d.qvel[vadr: vadr + 3]) < 0.003:
-                break
-        self.rest_pos = d.body("bottle").xpos.copy()
-        self.rest_axis = d.body("bottle").xmat.reshape(3, 3)[:, 2].copy()
-        self.stop_time = t
+        vadr = self.sim.model.joint("bottle_free").dofadr[0]
+        ahead, self.stop_time = self.simulate_ahead(lambda d: np.linalg.norm(d.qvel[vadr: vadr + 3]) < 0.003, max_time=3.0)
+        self.rest_pos = ahead.body("bottle").xpos.copy()
+        self.rest_axis = ahead.body("bottle").xmat.reshape(3, 3)[:, 2].copy()
 
     def success(self) -> bool:
         return bool(self.sim.body_pos("bottle")[2] > RADIUS + 0.05)

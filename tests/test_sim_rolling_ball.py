@@ -1,0 +1,85 @@
+"""Rolling ball: one frame carries no velocity, the ball keeps rolling, and only a catch in time counts."""
+import math
+
+import numpy as np
+import pytest
+
+import sim
+from sim.tasks import rolling_ball as R
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = sim.make("rolling_ball", seed=0, image_size=64)
+    yield e
+    e.close()
+
+
+def test_one_frame_shows_the_position_but_not_the_velocity(env):
+    """The design rule of notes/tasks.md: the decision-time frame must not reveal the hidden variable.
+    Put the ball at one place with two opposite-side headings and different spins: every camera renders
+    the same pixels, so only a second frame can tell where it goes."""
+    import mujoco
+
+    env.reset(seed=3)
+    pos = [0.45, 0.05, R.RADIUS]
+    adr = env.sim.model.joint("ball_free").qposadr[0]
+    frames = []
+    for heading, speed, turn in ((math.pi - 0.4, 0.2, 0.3), (math.pi + 0.4, 0.3, 2.1)):
+        env._launch(np.array(pos[:2]), heading, speed)
+        env.sim.data.qpos[adr + 3: adr + 7] = [math.cos(turn / 2), 0.6 * math.sin(turn / 2), 0.8 * math.sin(turn / 2), 0]
+        mujoco.mj_forward(env.sim.model, env.sim.data)
+        frames.append(env.observation().images)
+        assert np.allclose(env.sim.data.xpos[env.sim.model.body("ball_seen").id], pos)
+    for cam in frames[0]:
+        np.testing.assert_array_equal(frames[0][cam], frames[1][cam], err_msg=cam)
+    # ... while the two launches cross the catch line far apart (what the arm must know)
+    crosses = []
+    for heading in (math.pi - 0.4, math.pi + 0.4):
+        env._launch(np.array(pos[:2]), heading, 0.25)
+        crosses.append(env.cross_pos[1])
+    assert abs(crosses[0] - crosses[1]) > 0.1
+
+
+def test_the_ball_keeps_rolling_and_the_heading_is_spread(env):
+    """The ball's friction wins over the table's (priority): it slows by well under 0.1 m/s^2 and crosses
+    the catch line on every seed, at lateral positions spread over the table."""
+    cross_y = []
+    for seed in range(12):
+        env.reset(seed=seed)
+        assert R.MIN_CROSS_TIME <= env.cross_time < env.episode_seconds - 0.3
+        assert abs(env.cross_pos[0] - R.CATCH_X) < 0.01
+        cross_y.append(env.cross_pos[1])
+        start_speed = env.launch["speed"]
+        for _ in range(15):  # 0.5 s with the arms holding
+            env.advance(env.sim.joint_state())
+        vel = env.sim.data.qvel[env.sim.model.joint("ball_free").dofadr[0]:][:2]
+        assert start_speed - np.linalg.norm(vel) < 0.05
+        m, d = env.sim.model, env.sim.data
+        assert np.linalg.norm(d.xpos[m.body("ball_seen").id] - d.xpos[m.body("ball").id]) < 1e-3  # drawn where it is
+    assert np.ptp(cross_y) > 0.25
+    front = env.observation().images["front"].astype(int)
+    assert ((front[..., 0] - front[..., 2]) > 120).sum() >= 4  # the orange ball is drawn (the table is brown)
+
+
+def test_a_catch_after_the_end_line_does_not_count(env):
+    """Holding still fails; the expert catches; a gripper parked just behind the end line, where the ball
+    rolls into it, still fails (it came too late)."""
+    env.reset(seed=1)
+    ex = env.expert()
+    while not env.done:
+        env.advance(ex.act(env.privileged(), 1)[0])
+    assert env.success() and env.outcome()["closest_cm"] < R.CATCH_RADIUS * 100
+
+    from sim import experts as E
+    env.reset(seed=1)
+    arm = E.arm_for(env.cross_pos[1])
+    late_x = R.END_X - 0.05
+    y_at_late = env.cross_pos[1] + (env.cross_pos[1] - env.launch["start"][1]) / (env.launch["start"][0] - R.CATCH_X) * (R.CATCH_X - late_x)
+    q0 = E.ready_q14()
+    park = E.across_grasp(arm, [late_x, y_at_late, R.CATCH_HEIGHT], [0.0, 1.0], q0[E.arm_slice(arm)][:6])
+    target = E.with_arm(q0, arm, park, E.OPEN)
+    while not env.done:
+        env.advance(target)
+    assert not env.success()
+    assert env.outcome()["closest_cm"] > R.CATCH_RADIUS * 100
