@@ -23,6 +23,7 @@ import numpy as np
 from nodes import messages as M
 from nodes.node import Manifest, Node, Port, add_args, now, setup_logging
 from robot.executor import ChunkExecutor, ExecutorConfig
+from robot.executor.config import add_table_lift_arg
 from robot.executor.timing import request_realtime_priority
 from streampi.types import ARMS, STATE_DIM, arm_slice
 
@@ -56,8 +57,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--no-collisions", action="store_true", help="skip arm-arm / arm-table checks of chunks")
     p.add_argument("--eager-collisions", action="store_true",
                    help="check every knot of a chunk on arrival (default: the knots due soon, the rest tick by tick)")
-    p.add_argument("--table-lift", type=float, default=0.0, metavar="M",
-                   help="raise a knot whose gripper touches the table by up to M metres instead of refusing the chunk")
+    add_table_lift_arg(p)
     p.add_argument("--no-arrival-tick", action="store_true",
                    help="a new chunk waits for the next scheduled tick (default: one extra tick on arrival)")
     p.add_argument("--realtime", action="store_true",

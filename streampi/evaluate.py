@@ -24,6 +24,7 @@ import numpy as np
 
 import sim
 
+from robot.executor.config import add_table_lift_arg
 from streampi.data.rollout import RolloutConfig, run_episode
 
 EVAL_SEED0 = 100_000
@@ -201,8 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", choices=["stream", "recompute"], default="stream")
     ap.add_argument("--jitter", action="store_true", help="test-time interval jitter: δ ~ U{3..7} per policy call")
     ap.add_argument("--no-executor", action="store_true")
-    ap.add_argument("--table-lift", type=float, default=0.0, metavar="M",
-                    help="executor: raise a knot whose gripper touches the table by up to M metres instead of refusing the chunk")
+    add_table_lift_arg(ap)
     ap.add_argument("--seed", type=int, default=EVAL_SEED0)
     ap.add_argument("--option", action="append", default=[], type=sim.option_arg, metavar="KEY=VALUE")
     ap.add_argument("--instruction", default=None)

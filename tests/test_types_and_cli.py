@@ -26,3 +26,17 @@ def test_cli_lists_commands_and_refuses_unknown(capsys):
     assert cli.main([]) == 0
     assert "launch" in capsys.readouterr().out
     assert cli.main(["no-such-command"]) == 2
+
+
+def test_every_executor_command_takes_the_same_table_lift_flag():
+    """``--table-lift`` comes from one helper (robot.executor.config) in the node, eval and record
+    (eval's is exercised in tests/test_eval.py)."""
+    import argparse
+
+    from nodes import executor as node
+    from robot.executor.config import add_table_lift_arg
+
+    assert node.parse(["--table-lift", "0.02"]).table_lift == 0.02 and node.parse([]).table_lift == 0.0
+    ap = argparse.ArgumentParser()
+    add_table_lift_arg(ap)
+    assert ap.parse_args(["--table-lift", "0.01"]).table_lift == 0.01

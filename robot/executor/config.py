@@ -1,6 +1,7 @@
 """Executor configuration and the per-arm limit vectors it derives from the PiPER parameter table."""
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 from typing import Literal
 
@@ -100,3 +101,10 @@ class ArmLimits:
         """Limits shrunk by ``margin`` on the joints (the gripper may use its full range)."""
         m = np.append(np.full(6, margin), 0.0)
         return self.lower + m, self.upper - m
+
+
+def add_table_lift_arg(parser: argparse.ArgumentParser) -> None:
+    """``--table-lift M`` (``ExecutorConfig.table_lift``), shared by every command that runs an executor."""
+    parser.add_argument("--table-lift", type=float, default=0.0, metavar="M",
+                        help="executor: raise a knot whose only collision is a gripper with the table by up to M metres "
+                             "instead of refusing the chunk (0 = refuse)")

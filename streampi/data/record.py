@@ -20,6 +20,7 @@ import numpy as np
 
 import sim
 
+from robot.executor.config import add_table_lift_arg
 from streampi.data.lerobot import Episode, LeRobotWriter
 from streampi.data.rollout import RolloutConfig, run_episode
 from streampi.types import ActionChunk
@@ -181,9 +182,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="noise injection: the arms execute the expert's chunks plus a slow random joint offset of this std [rad] "
                          "while the labels stay the expert's (DART-style; 0 = off)")
     ap.add_argument("--perturb-gripper-std", type=float, default=0.002, help="the same for the grippers [m]")
-    ap.add_argument("--table-lift", type=float, default=0.0, metavar="M",
-                    help="executor: raise a knot whose gripper touches the table by up to M metres instead of refusing the chunk "
-                         "(fewer perturbed grasps of lying objects lost)")
+    add_table_lift_arg(ap)
     ap.add_argument("--driver", metavar="CHECKPOINT", default=None,
                     help="DAgger: this policy moves the arms, the expert's chunks are recorded as labels (episodes kept whatever the outcome)")
     ap.add_argument("--driver-frames", type=int, default=5)
