@@ -174,9 +174,11 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         from streampi import checkpoint
 
         loaded, _ = checkpoint.load(cfg.init)
-        # neither the intra-unit mask nor the number of views is a parameter (every view goes through the same
-        # ViT): a bidirectional front-camera checkpoint may be fine-tuned causal, or with the wrist views added
-        same_weights = dataclasses.replace(loaded.config, intra_unit=model.config.intra_unit, num_views=model.config.num_views)
+        # neither the intra-unit mask, the number of views nor the token pooling is a parameter (every view goes
+        # through the same ViT, pooled after it): a bidirectional front-camera checkpoint may be fine-tuned causal,
+        # with the wrist views added or with finer image tokens
+        same_weights = dataclasses.replace(loaded.config, intra_unit=model.config.intra_unit, num_views=model.config.num_views,
+                                           vision=dataclasses.replace(loaded.config.vision, pool=model.config.vision.pool))
         if same_weights != model.config:
             raise ValueError(f"--init {cfg.init}: its model config differs from --preset {cfg.preset} with the given overrides")
         model.load_state_dict(loaded.state_dict())  # norm stats come from this dataset

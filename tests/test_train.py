@@ -84,6 +84,12 @@ def test_train_resume_and_init(dataset, tmp_path):
     e, f = load_file(tmp_path / "e/final/model.safetensors"), load_file(tmp_path / "f/final/model.safetensors")
     assert e.keys() == f.keys() and all(torch.equal(e[k], f[k]) for k in e)
     assert json.loads((tmp_path / "f/final/config.json").read_text())["model"]["num_views"] == 3
+    # nor is the pooling of the ViT's patch grid (it comes after the ViT): finer image tokens from the same weights
+    pooled = MICRO.replace("vision__pool=1", "vision__pool=2") + ",num_views=1"
+    main(_args(dataset, tmp_path / "h", 1, "--frames", "1", "--init", str(tmp_path / "e/final"), "--overrides", pooled, "--lr", "0"))
+    h = load_file(tmp_path / "h/final/model.safetensors")
+    assert e.keys() == h.keys() and all(torch.equal(e[k], h[k]) for k in e)
+    assert json.loads((tmp_path / "h/final/config.json").read_text())["model"]["vision"]["pool"] == 2
     with pytest.raises(ValueError, match="config differs"):  # a real shape change is still refused
         main(_args(dataset, tmp_path / "g", 1, "--init", str(tmp_path / "e/final"), "--overrides", MICRO + ",backbone__mlp_dim=48"))
 

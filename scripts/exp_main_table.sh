@@ -1,0 +1,102 @@
+#!/usr/bin/env bash
+# One task's main table: single-frame baseline (T=1) vs StreamPI (T=3, T=5), same data, same steps.
+# Used for the rolling ball (sim/tasks/rolling_ball.py: a ball rolls at the arms at a random speed and
+# heading; one frame shows where it is, not where it goes) and the precision tasks cup_sleeve and pen_bottle.
+#  0) 240 expert episodes (recording seeds from 10000*SEED; episodes whose perturbed expert failed are
+#     dropped and replaced), lossless x264, DART-style joint noise 0.02 rad, at 30 fps;
+#  A) a single-frame model (T=1) from scratch, $STEPS_A steps, shared by every T (the paper fine-tunes
+#     StreamPI from a single-frame model), checked on the selection seeds 300000.. ($SELECT episodes);
+#  B) from A, each T for $STEPS_B steps with the paper's sampling: history gaps delta ~ U{3..7} and temporal
+#     masking of the earliest k ~ U{0..T-1} frames (the train defaults);
+#  E) evaluation on seeds 100000.. ($EPISODES episodes per cell), policy every 5 frames (sliding cache);
+#     the T=5 model also at T=1 and T=3 (cross-stream) and with the tumbling cache;
+#  P) (POOL=2) finer image tokens: the single-frame model A trained $STEPS_P more steps with the ViT's patch
+#     grid pooled 2x2 instead of 4x4 (36 tokens per view instead of 9; pooling has no weights, so A loads
+#     unchanged), then stage B and the cells from it; runs <prefix>ap2_t1 / <prefix>bp2_*, cells p2_*;
+#  V) ablations ($VARIANTS): stage B at T=5 with one change each: causal (causal attention inside a unit),
+#     d1 (fixed history gap 1, i.e. the last 5 consecutive frames).
+# Runs go to $RUNS/<prefix><run> (the rolling ball's prefix is empty: it came first), cells to
+# $RUNS/eval/<tag><seed>_<cell>; scripts/report_rolling_ball.sh collects the rolling ball's.
+# CPU only. Usage: scripts/exp_main_table.sh TASK [run_dir] [seed] [T... | none]   (none: only the $VARIANTS)
+set -euo pipefail
+TASK=$1
+RUNS=${2:-/work/runs7}
+SEED=${3:-0}
+shift $(( $# > 3 ? 3 : $# )) || true
+# per task: the prompt (the tiny model's 56 prompt slots hold 40 state/format tokens + 16 characters),
+# the dataset / cell tag and the run prefix
+case $TASK in
+  rolling_ball) PROMPT="stop the ball" TAG=rball PRE="" ;;
+  cup_sleeve) PROMPT="cup into sleeve" TAG=cs PRE=cs_ ;;
+  pen_bottle) PROMPT="pen into bottle" TAG=pb PRE=pb_ ;;
+  *) echo "no main-table settings for task $TASK" >&2; exit 2 ;;
+esac
+TS=${*:-1 3 5}
+[ "$TS" = none ] && TS=""
+SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
+STEPS_A=${STEPS_A:-3000}
+STEPS_B=${STEPS_B:-1500}
+EPISODES=${EPISODES:-100}
+SELECT=${SELECT:-30}
+POOL=${POOL:-4}
+STEPS_P=${STEPS_P:-1500}
+mkdir -p "$RUNS/eval"
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant, front camera), PY
+DS=$RUNS/${TAG}_ds$SFX
+BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
+
+# the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
+grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.cli record --task "$TASK" --episodes 240 \
+    --out "$DS" --workers 2 --seed $((10000 * SEED)) --codec libx264 --crf 0 --perturb-std 0.02 --perturb-gripper-std 0.002 \
+    --instruction "$PROMPT" --resume > "$RUNS/${PRE}record$SFX.log" 2>&1
+
+A=$RUNS/${PRE}a_t1$SFX
+[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A" \
+    --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume --out "$A" > "$A.log" 2>&1
+EVAL="--task $TASK --workers 2 --no-progress --interval 5"
+[ -f "$RUNS/eval/sel_${PRE}a$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$A/final" --frames 1 $EVAL \
+    --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_${PRE}a$SFX"
+
+INIT=$A B=${PRE}b C="" POOL_FLAGS=""
+if [ "$POOL" != 4 ]; then
+  POOL_FLAGS="--overrides ${MODEL/vision__pool=4/vision__pool=$POOL}"  # argparse keeps the last --overrides
+  AP=$RUNS/${PRE}ap${POOL}_t1$SFX
+  # shellcheck disable=SC2086  # $POOL_FLAGS is a list of flags
+  [ -f "$AP/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS --threads 2 --frames 1 \
+      --steps "$STEPS_P" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume \
+      --out "$AP" > "$AP.log" 2>&1
+  [ -f "$RUNS/eval/sel_${PRE}ap$POOL$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$AP/final" --frames 1 $EVAL \
+      --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_${PRE}ap$POOL$SFX"
+  INIT=$AP B=${PRE}bp$POOL C=p${POOL}_
+fi
+
+# stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done)
+stage() {
+  local out=$1 frames=$2 steps=$3
+  shift 3
+  # shellcheck disable=SC2086  # $POOL_FLAGS is a list of flags
+  [ -f "$out/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS --threads 1 --frames "$frames" \
+      --init "$INIT/final" --steps "$steps" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 --resume "$@" \
+      --out "$out" > "$out.log" 2>&1 &
+}
+# cell NAME RUN FRAMES CACHE: evaluate $RUNS/RUN/final into $RUNS/eval/<tag><seed>_NAME (skipped when done)
+cell() {
+  local out=$RUNS/eval/$TAG${SFX}_$1
+  [ -f "$out.json" ] || $PY -m streampi.cli eval --checkpoint "$RUNS/$2/final" --frames "$3" --cache "$4" $EVAL \
+      --episodes "$EPISODES" --seed 100000 --out "$out"
+}
+
+for T in $TS; do stage "$RUNS/${B}_t$T$SFX" "$T" "$STEPS_B"; done
+for v in ${VARIANTS:-}; do
+  case $v in
+    causal) stage "$RUNS/${B}_causal$SFX" 5 "$STEPS_B" --intra-unit causal ;;
+    d1) stage "$RUNS/${B}_d1$SFX" 5 "$STEPS_B" --interval fixed --delta 1 ;;
+    *) echo "unknown variant $v" >&2; exit 2 ;;
+  esac
+done
+wait
+for T in $TS; do cell "${C}t$T" "${B}_t$T$SFX" "$T" sliding; done
+case " $TS " in *" 5 "*)
+  cell "${C}t5x1" "${B}_t5$SFX" 1 sliding; cell "${C}t5x3" "${B}_t5$SFX" 3 sliding; cell "${C}t5t" "${B}_t5$SFX" 5 tumbling ;;
+esac
+for v in ${VARIANTS:-}; do cell "$C$v" "${B}_$v$SFX" 5 sliding; done
