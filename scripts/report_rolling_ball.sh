@@ -8,10 +8,12 @@ RUNS=${1:-/work/runs7}
 EVALS=""
 LOGS=""
 for sfx in "" _s1; do
-  for c in t1 t3 t5 t5x1 t5x3 t5t causal d1; do
-    [ -f "$RUNS/eval/rball${sfx}_$c.json" ] && EVALS="$EVALS $RUNS/eval/rball${sfx}_$c.json"
+  for p in "" p2_; do  # 9 tokens per view; POOL=2: 36
+    for c in t1 t3 t5 t5x1 t5x3 t5t causal d1; do
+      [ -f "$RUNS/eval/rball${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/rball${sfx}_$p$c.json"
+    done
   done
-  for d in a_t1 b_t1 b_t3 b_t5 b_causal b_d1; do
+  for d in a_t1 b_t1 b_t3 b_t5 b_causal b_d1 ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1; do
     [ -f "$RUNS/$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d$sfx/train_log.jsonl"
   done
 done
