@@ -31,6 +31,9 @@ def test_record_train_eval_round_trip(tmp_path):
     ds = LeRobotDataset(ds_dir)
     assert ds.num_frames == 20 and ds.tasks == ["find the ball"]
     assert {"pattern", "swaps", "answer", "seed"} <= {k[6:] for k in ds.episodes[0] if k.startswith("extra/")}
+    again = record("shell_game", 2, str(ds_dir), workers=1, image_size=32, options={"level": "touch"}, rollout=rollout,
+                   instruction="find the ball", progress=False, keep_failed=True, resume=True)
+    assert again["episodes"] == 2 and LeRobotDataset(ds_dir).num_frames == 20  # resuming a complete dataset adds nothing
 
     out = tmp_path / "run"
     overrides = MICRO + ",num_views=1"

@@ -129,9 +129,9 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
     rollout = rollout or RolloutConfig(max_frames=0, stop_on_success=False)
     writer = LeRobotWriter(out, image_shape=(image_size, image_size), codec=codec, crf=crf, resume=resume)
     done_seeds = {e.get("extra/seed") for e in writer.episode_rows}
-    need = episodes - writer.num_episodes
+    need = episodes - writer.num_episodes  # a resumed dataset may already be complete: then nothing is recorded
     max_attempts = max_attempts or 2 * episodes + 10
-    seeds = (s for s in range(seed, seed + max_attempts) if s not in done_seeds)
+    seeds = (s for s in range(seed, seed + max_attempts) if s not in done_seeds and need > 0)
     opts = tuple(sorted((options or {}).items()))
     jobs = (RecordJob(task, s, image_size, opts, rollout, instruction=instruction, keep_failed=keep_failed, driver=driver) for s in seeds)
     bar = None
@@ -140,7 +140,7 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
 
         bar = tqdm(total=episodes, initial=writer.num_episodes, desc=f"record {task}", unit="ep", dynamic_ncols=True)
     failed, sim_seconds, t0 = [], 0.0, time.time()
-    pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker) if workers > 1 else None
+    pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker) if workers > 1 and need > 0 else None
     try:
         results = pool.imap(record_one, jobs) if pool else map(record_one, jobs)
         for s, ep, stats in results:
