@@ -131,7 +131,7 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
     done_seeds = {e.get("extra/seed") for e in writer.episode_rows}
     need = episodes - writer.num_episodes  # a resumed dataset may already be complete: then nothing is recorded
     max_attempts = max_attempts or 2 * episodes + 10
-    seeds = (s for s in range(seed, seed + max_attempts) if s not in done_seeds and need > 0)
+    seeds = (s for s in range(seed, seed + max_attempts) if s not in done_seeds) if need > 0 else iter(())
     opts = tuple(sorted((options or {}).items()))
     jobs = (RecordJob(task, s, image_size, opts, rollout, instruction=instruction, keep_failed=keep_failed, driver=driver) for s in seeds)
     bar = None
