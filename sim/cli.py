@@ -69,7 +69,7 @@ def check(task: str, n: int, options: dict, write: bool, executor: bool = False)
             env.seed = seed
             try:
                 wins.append(run_via_executor(env) if executor else run_episode(env, policy))
-            except RuntimeError as e:  # an expert that cannot plan counts as a failure, loudly
+            except E.PlanningError as e:  # an expert that cannot plan counts as a failure, loudly
                 print(f"seed {seed}: {policy} raised {e}", file=sys.stderr)
                 wins.append(False)
         results[policy] = wins

@@ -47,6 +47,11 @@ def pose(pos, z_axis, yaw: float | None = None) -> np.ndarray:
     return t
 
 
+class PlanningError(RuntimeError):
+    """The expert found no motion for the state it is in (e.g. a perturbed arm dropped the object and the
+    correction it would need is out of reach): the episode is a failed demonstration, not a bug."""
+
+
 def solve(arm: str, target: np.ndarray, seed: np.ndarray, free_yaw: bool = True) -> np.ndarray:
     """(6,) joints putting ``arm``'s grasp frame at ``target``; raises if IK does not converge."""
     kin = kinematics()
@@ -55,7 +60,7 @@ def solve(arm: str, target: np.ndarray, seed: np.ndarray, free_yaw: bool = True)
     else:
         res = kin.ik(arm, target, seed)
     if not res.success:
-        raise RuntimeError(f"IK failed for {arm} at {np.round(target[:3, 3], 3)}: "
+        raise PlanningError(f"IK failed for {arm} at {np.round(target[:3, 3], 3)}: "
                            f"{res.pos_error * 1000:.1f} mm, {math.degrees(res.rot_error):.1f} deg")
     return res.q
 
@@ -80,7 +85,7 @@ def across_grasp(arm: str, pos, closing_dir, seed: np.ndarray, tilt: float = GRA
         res = kin.ik(arm, t, seed, axis=flip * c, axis_of="y")
         if res.success and kinematics().fk(arm, res.q, "grasp")[2, 2] < -0.3:  # still pointing down-ish
             return res.q
-    raise RuntimeError(f"no reachable across-grasp for {arm} at {np.round(pos, 3)}")
+    raise PlanningError(f"no reachable across-grasp for {arm} at {np.round(pos, 3)}")
 
 
 def _across_candidates(kin, arm, pos, c, along, seed, tilt):
@@ -110,7 +115,7 @@ def offset(arm: str, q6: np.ndarray, dpos, frame: str = "grasp") -> np.ndarray:
     if not res.success:
         res = kin.ik(arm, t, q6, frame, position_only=True)
     if not res.success:
-        raise RuntimeError(f"cannot move {arm} by {np.round(dpos, 3)} from {np.round(t[:3, 3], 3)}")
+        raise PlanningError(f"cannot move {arm} by {np.round(dpos, 3)} from {np.round(t[:3, 3], 3)}")
     return res.q
 
 

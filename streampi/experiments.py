@@ -87,6 +87,26 @@ def ball_split(result: dict) -> dict | None:
             "straight": [sum(straight), len(straight)], "angled": [sum(angled), len(angled)]}
 
 
+_RUN_FIELDS = {"seed", "success", "frames", "rejected", "table_lifts", "mean_step_s", "swaps", "answer"}
+
+
+def outcome_counts(result: dict) -> dict:
+    """Any task's ``outcome()`` fields over the episodes: true counts of flags, medians of numbers and
+    success per value of a label (e.g. the pen's pattern, the sleeve's position)."""
+    eps = result.get("episodes_detail") or []
+    fields = [k for k in (eps[0] if eps else {}) if k not in _RUN_FIELDS]
+    out: dict = {}
+    for k in fields:
+        values = [e[k] for e in eps]
+        if isinstance(values[0], bool):
+            out[k] = sum(values)
+        elif isinstance(values[0], (int, float)):
+            out[f"median_{k}"] = sorted(values)[len(values) // 2]
+        elif isinstance(values[0], str):
+            out[f"success_by_{k}"] = {v: [sum(e["success"] for e in eps if e[k] == v), values.count(v)] for v in sorted(set(values))}
+    return out
+
+
 def outcome_text(result: dict) -> tuple[str, dict]:
     """The table's outcome column and its JSON fields, for the task the result comes from."""
     split = touch_split(result)
@@ -104,7 +124,16 @@ def outcome_text(result: dict) -> tuple[str, dict]:
         (ks, ns), (ka, na) = ball["straight"], ball["angled"]
         return (f"touched {ball['touched']}/{result['episodes']}; closest {ball['median_closest_cm']} cm (median); "
                 f"success on drifts < {STRAIGHT_CM:.0f} cm {ks}/{ns}, larger {ka}/{na}"), ball
-    return "–", {}
+    counts = outcome_counts(result)
+    parts = []
+    for k, v in counts.items():
+        if k.startswith("success_by_"):
+            parts.append(f"success by {k[len('success_by_'):]}: " + ", ".join(f"{lab} {a}/{n}" for lab, (a, n) in v.items()))
+        elif k.startswith("median_"):
+            parts.append(f"{k[len('median_'):]} {v} (median)")
+        else:
+            parts.append(f"{k} {v}/{result['episodes']}")
+    return ("; ".join(parts) or "–"), counts
 
 
 def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR) -> Path:

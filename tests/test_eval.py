@@ -22,6 +22,29 @@ def test_wilson_interval():
     assert hi == pytest.approx(0.2775, abs=1e-3)
 
 
+def test_record_drops_an_episode_whose_expert_cannot_plan(tmp_path, monkeypatch):
+    """A perturbed expert that finds no motion (sim.experts.PlanningError) is a failed demonstration:
+    the episode is dropped and replaced, the reason is in the summary, and the recording goes on."""
+    from sim.experts import PlanningError
+    from streampi.data import record as rec
+
+    real_source = rec.expert_source
+
+    def source(env, horizon):
+        if env.seed == 1:
+            def unplannable(obs):
+                raise PlanningError("cannot move right by [-0.177 -0.078 0.]")
+            return unplannable
+        return real_source(env, horizon)
+
+    monkeypatch.setattr(rec, "expert_source", source)
+    summary = record("shell_game", 2, str(tmp_path / "ds"), workers=1, image_size=32, options={"level": "touch"},
+                     rollout=RolloutConfig(max_frames=6, stop_on_success=False), progress=False, keep_failed=True)
+    assert summary["episodes"] == 2 and summary["failed_seeds"] == [1]
+    assert summary["planning_errors"] == {1: "cannot move right by [-0.177 -0.078 0.]"}
+    assert [e["extra/seed"] for e in LeRobotDataset(tmp_path / "ds").episodes] == [0, 2]
+
+
 def test_record_train_eval_round_trip(tmp_path):
     ds_dir = tmp_path / "ds"
     rollout = RolloutConfig(max_frames=10, stop_on_success=False)  # too short for the expert to finish: keep them anyway

@@ -91,3 +91,17 @@ def test_ball_split_separates_straight_from_angled_rolls():
     text, fields = outcome_text({"episodes": 4, "episodes_detail": eps})
     assert fields == split and "touched 2/4" in text and "1/2" in text
     assert ball_split({"episodes_detail": [{"success": True}]}) is None
+
+
+def test_outcome_counts_summarise_any_task():
+    """Tasks without their own split (pen_bottle, cup_sleeve) get counts of their outcome flags, medians of
+    their numbers and success per label."""
+    from streampi.experiments import outcome_text
+
+    eps = [{"seed": 0, "success": True, "frames": 240, "pattern": "M-F", "inserted": True, "closest_cm": 0.2},
+           {"seed": 1, "success": False, "frames": 240, "pattern": "M-F", "inserted": True, "closest_cm": 0.4},
+           {"seed": 2, "success": False, "frames": 240, "pattern": "F-M", "inserted": False, "closest_cm": 9.0}]
+    text, fields = outcome_text({"episodes": 3, "episodes_detail": eps})
+    assert fields == {"success_by_pattern": {"F-M": [0, 1], "M-F": [1, 2]}, "inserted": 2, "median_closest_cm": 0.4}
+    assert text == "success by pattern: F-M 0/1, M-F 1/2; inserted 2/3; closest_cm 0.4 (median)"
+    assert outcome_text({"episodes": 0, "episodes_detail": []}) == ("–", {})

@@ -117,3 +117,12 @@ def test_outcome_tells_how_far_a_failed_episode_got(env):
         assert not after_hold["touched_bottle"] and after_hold["max_rise_cm"] < 0.5 and after_hold["closest_cm"] > 5
     if env.name == "shell_game":
         assert any(after_expert["touched"]) and not any(after_hold["touched"])
+    if env.name == "pen_bottle":
+        assert after_expert == {"touched_pen": True, "pen_out": True, "closest_cm": pytest.approx(0.0, abs=0.3),
+                                "inserted": True, "released_in": True, "left_after_release": False}
+        assert not any(v for k, v in after_hold.items() if k != "closest_cm") and after_hold["closest_cm"] > 5
+    if env.name == "cup_sleeve":
+        assert after_expert["touched_cup"] and after_expert["entered"] and after_expert["upright_at_end"]
+        assert after_expert["lifted_cm"] > 4 and after_expert["closest_cm"] < 1.5  # carried over the sleeve, set in it
+        assert not after_hold["touched_cup"] and not after_hold["entered"] and after_hold["lifted_cm"] < 0.5
+        assert after_hold["position"] == after_expert["position"] in ("center", "left-far", "right-far", "left-near", "right-near")

@@ -89,6 +89,18 @@ class CupSleeve(TaskEnv):
         cup = [rng.uniform(*CUP_START_X), rng.uniform(*CUP_START_Y)]
         self.set_free_pose("cup", [*cup, CUP_HEIGHT / 2])
         self._finger_geoms = None
+        # how far a failed episode got (outcome())
+        self.touched, self.max_rise, self.closest, self.entered = False, 0.0, float("inf"), False
+
+    def _pre_step(self, sim) -> None:
+        if sim.physics_steps % 10:  # 50 Hz is plenty for the outcome bookkeeping
+            return
+        bottom = cup_bottom(sim.body_pos("cup"), sim.body_quat("cup"))
+        self.touched |= bool(self.arm_contacts(np.array([sim.model.geom("cup").id]))[0])
+        self.max_rise = max(self.max_rise, float(bottom[2]))
+        if bottom[2] < SLEEVE_HEIGHT + 0.02:  # base at or below the carry height over the sleeve
+            self.closest = min(self.closest, float(np.linalg.norm(bottom[:2] - self.sleeve_xy)))
+        self.entered |= self.cup_in_sleeve()
 
     def cup_in_sleeve(self) -> bool:
         p = self.sim.body_pos("cup")
@@ -104,6 +116,11 @@ class CupSleeve(TaskEnv):
     def task_state(self) -> dict:
         return {"cup": self.sim.body_pos("cup").tolist(), "cup_quat": self.sim.body_quat("cup").tolist(),
                 "sleeve": [*self.sleeve_xy.tolist(), 0.0], "sleeve_position": self.position}
+
+    def outcome(self) -> dict:
+        up = float(self.sim.data.body("cup").xmat.reshape(3, 3)[2, 2])
+        return {"position": self.position, "touched_cup": self.touched, "lifted_cm": round(100 * self.max_rise, 1),
+                "closest_cm": round(100 * self.closest, 1), "entered": self.entered, "upright_at_end": up > 0.95}
 
     def expert(self) -> "CupSleeveExpert":
         return CupSleeveExpert()

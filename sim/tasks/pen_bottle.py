@@ -58,6 +58,9 @@ class PenBottle(TaskEnv):
             self.sim.data.mocap_pos[i] = [*self.bottles[i], 0.0]
         self.set_free_pose("pen", [*self.bottles[0], BOTTLE_FLOOR + PEN_HALF + PEN_RADIUS])
         self._settled_since = None
+        # how far a failed episode got (outcome()); updated with the success bookkeeping
+        self.touched = self.out_of_source = self.inserted = self.released_in = self.left_after_release = False
+        self.closest_to_target = float("inf")  # [m] pen's lower end to the target's axis, near its rim
 
     def pen_ends(self) -> tuple[np.ndarray, np.ndarray]:
         """(bottom, top) world positions of the pen's axis ends."""
@@ -74,7 +77,17 @@ class PenBottle(TaskEnv):
     def _pre_step(self, sim) -> None:
         if sim.physics_steps % 10:  # bookkeeping at 50 Hz is plenty
             return
-        ok = self.pen_in(1) and not self.arm_contacts(self._pen_geom)[0]
+        held = bool(self.arm_contacts(self._pen_geom)[0])
+        inside = self.pen_in(1)
+        bottom, _ = self.pen_ends()
+        self.touched |= held
+        self.out_of_source |= bool(bottom[2] > BOTTLE_HEIGHT)
+        if bottom[2] < BOTTLE_HEIGHT + 0.03:
+            self.closest_to_target = min(self.closest_to_target, float(np.linalg.norm(bottom[:2] - self.bottles[1])))
+        self.inserted |= inside
+        self.left_after_release |= self.released_in and not inside  # the end of M-F looks like the start of F-M
+        self.released_in |= inside and not held
+        ok = inside and not held
         if not ok:
             self._settled_since = None
         elif self._settled_since is None:
@@ -92,6 +105,11 @@ class PenBottle(TaskEnv):
         return {"pattern": self.pattern, "source": [*self.bottles[0].tolist(), 0.0],
                 "target": [*self.bottles[1].tolist(), 0.0], "pen": self.sim.body_pos("pen").tolist(),
                 "pen_bottom": bottom.tolist(), "pen_top": top.tolist()}
+
+    def outcome(self) -> dict:
+        return {"touched_pen": self.touched, "pen_out": self.out_of_source,
+                "closest_cm": round(100 * self.closest_to_target, 1), "inserted": self.inserted,
+                "released_in": self.released_in, "left_after_release": self.left_after_release}
 
     def expert(self) -> "PenBottleExpert":
         return PenBottleExpert()

@@ -19,8 +19,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 import sim
-
 from robot.executor.config import add_table_lift_arg
+from sim.experts import PlanningError
 from streampi.data.lerobot import Episode, LeRobotWriter
 from streampi.data.rollout import RolloutConfig, run_episode
 from streampi.types import ActionChunk
@@ -97,7 +97,10 @@ def record_one(job: RecordJob) -> tuple[int, Episode | None, dict]:
         t = time.perf_counter()
         rollout = RolloutConfig(**{**asdict(job.rollout), "max_frames": job.rollout.max_frames or env.max_steps})
         driver = driver_source(job.driver, job.seed) if job.driver else None
-        res = run_episode(env, expert_source(env, job.horizon), rollout, np.random.default_rng(job.seed), record=True, driver=driver)
+        try:
+            res = run_episode(env, expert_source(env, job.horizon), rollout, np.random.default_rng(job.seed), record=True, driver=driver)
+        except PlanningError as e:  # dropped like any failed demonstration, and said why in the summary
+            return job.seed, None, {"seconds": time.perf_counter() - t, "success": False, "error": str(e)}
         stats = {"seconds": time.perf_counter() - t, "frames": res.frames, "success": res.success, "rejected": res.rejected}
         if not res.success and not job.keep_failed and job.driver is None:  # a driven episode's labels are the expert's either way
             return job.seed, None, stats
@@ -139,7 +142,7 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
         from tqdm import tqdm
 
         bar = tqdm(total=episodes, initial=writer.num_episodes, desc=f"record {task}", unit="ep", dynamic_ncols=True)
-    failed, sim_seconds, t0 = [], 0.0, time.time()
+    failed, planning_errors, sim_seconds, t0 = [], {}, 0.0, time.time()
     pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker) if workers > 1 and need > 0 else None
     try:
         results = pool.imap(record_one, jobs) if pool else map(record_one, jobs)
@@ -147,6 +150,8 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
             sim_seconds += stats["seconds"]
             if ep is None:
                 failed.append(s)
+                if "error" in stats:
+                    planning_errors[s] = stats["error"]
             else:
                 writer.add_episode(ep)
                 if bar is not None:
@@ -159,6 +164,7 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
         if bar is not None:
             bar.close()
     summary = {"task": task, "episodes": writer.num_episodes, "frames": writer.num_frames, "failed_seeds": failed,
+               "planning_errors": planning_errors,
                "wall_s": round(time.time() - t0, 1), "sim_s": round(sim_seconds, 1), "out": out, "options": dict(opts),
                "perturb_std": rollout.perturb_std, "driver": driver.checkpoint if driver else None}
     if writer.num_episodes < episodes:
