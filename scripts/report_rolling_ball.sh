@@ -1,22 +1,4 @@
 #!/usr/bin/env bash
-# Collects the rolling-ball evaluations of scripts/exp_rolling_ball.sh (both training seeds, the ablation
-# variants if run) into docs/results/rolling_ball.{md,json,png}; the text above the table is $RUNS/notes_rball.md.
-# Cells that were not evaluated are left out. Usage: scripts/report_rolling_ball.sh [run_dir]
-set -euo pipefail
-cd "$(dirname "$0")/.."
-RUNS=${1:-/work/runs7}
-EVALS=""
-LOGS=""
-for sfx in "" _s1; do
-  for p in "" p2_; do  # 9 tokens per view; POOL=2: 36
-    for c in t1 t3 t5 t5x1 t5x3 t5t causal d1; do
-      [ -f "$RUNS/eval/rball${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/rball${sfx}_$p$c.json"
-    done
-  done
-  for d in a_t1 b_t1 b_t3 b_t5 b_causal b_d1 ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1; do
-    [ -f "$RUNS/$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d$sfx/train_log.jsonl"
-  done
-done
-# shellcheck disable=SC2086  # word splitting of the path lists is intended
-${PY:-.venv/bin/python} -m streampi.experiments report --name rolling_ball --eval $EVALS --train-log $LOGS \
-    --notes-file "$RUNS/notes_rball.md"
+# The rolling ball's table (docs/results/rolling_ball.*) from scripts/exp_rolling_ball.sh's runs.
+# Usage: scripts/report_rolling_ball.sh [run_dir]
+exec "$(dirname "$0")/report_main_table.sh" rolling_ball "$@"

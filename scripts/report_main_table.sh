@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Collects one task's evaluations of scripts/exp_main_table.sh (both training seeds, POOL=2 cells and the
+# ablation variants where run) into docs/results/<task>.{md,json,png}; the text above the table is
+# $RUNS/notes_<tag>.md. Cells that were not evaluated are left out.
+# Usage: scripts/report_main_table.sh TASK [run_dir]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TASK=$1
+RUNS=${2:-/work/runs7}
+. scripts/main_table_tasks.sh  # TAG, PRE
+EVALS=""
+LOGS=""
+for sfx in "" _s1; do
+  for p in "" p2_; do  # 9 tokens per view; POOL=2: 36
+    for c in t1 t3 t5 t5x1 t5x3 t5t causal d1; do
+      [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
+    done
+  done
+  for d in a_t1 b_t1 b_t3 b_t5 b_causal b_d1 ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1; do
+    [ -f "$RUNS/$PRE$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$PRE$d$sfx/train_log.jsonl"
+  done
+done
+# shellcheck disable=SC2086  # word splitting of the path lists is intended
+${PY:-.venv/bin/python} -m streampi.experiments report --name "$TASK" --eval $EVALS --train-log $LOGS \
+    --notes-file "$RUNS/notes_$TAG.md"
