@@ -17,20 +17,14 @@
 #     d1 (fixed history gap 1, i.e. the last 5 consecutive frames).
 # Runs go to $RUNS/<prefix><run> (the rolling ball's prefix is empty: it came first), cells to
 # $RUNS/eval/<tag><seed>_<cell>; scripts/report_rolling_ball.sh collects the rolling ball's.
+# CROSS=0 leaves out the T=5 model's cross-stream and tumbling cells.
 # CPU only. Usage: scripts/exp_main_table.sh TASK [run_dir] [seed] [T... | none]   (none: only the $VARIANTS)
 set -euo pipefail
 TASK=$1
 RUNS=${2:-/work/runs7}
 SEED=${3:-0}
 shift $(( $# > 3 ? 3 : $# )) || true
-# per task: the prompt (the tiny model's 56 prompt slots hold 40 state/format tokens + 16 characters),
-# the dataset / cell tag and the run prefix
-case $TASK in
-  rolling_ball) PROMPT="stop the ball" TAG=rball PRE="" ;;
-  cup_sleeve) PROMPT="cup into sleeve" TAG=cs PRE=cs_ ;;
-  pen_bottle) PROMPT="pen into bottle" TAG=pb PRE=pb_ ;;
-  *) echo "no main-table settings for task $TASK" >&2; exit 2 ;;
-esac
+. "$(dirname "$0")/main_table_tasks.sh"  # PROMPT, TAG, PRE
 TS=${*:-1 3 5}
 [ "$TS" = none ] && TS=""
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
@@ -96,7 +90,7 @@ for v in ${VARIANTS:-}; do
 done
 wait
 for T in $TS; do cell "${C}t$T" "${B}_t$T$SFX" "$T" sliding; done
-case " $TS " in *" 5 "*)
+case "${CROSS:-1} $TS " in 1*" 5 "*)  # CROSS=0: only the T cells
   cell "${C}t5x1" "${B}_t5$SFX" 1 sliding; cell "${C}t5x3" "${B}_t5$SFX" 3 sliding; cell "${C}t5t" "${B}_t5$SFX" 5 tumbling ;;
 esac
 for v in ${VARIANTS:-}; do cell "$C$v" "${B}_$v$SFX" 5 sliding; done
