@@ -82,7 +82,7 @@ def test_e2e_smoke_run_writes_every_field(tmp_path):
     assert rc == 0
     doc = json.loads((tmp_path / "e2e.json").read_text())
     for key in ("benchmark", "command", "machine", "table", "frames", "cache", "mode", "policy_threads", "deltas",
-                "loadavg_start", "loadavg_end", "runs", "target", "executor_collision_check", "executor_arrival_tick", "executor_realtime"):
+                "loadavg_start", "loadavg_end", "runs", "target", "executor_collision_check", "executor_arrival_tick", "executor_realtime", "executor_lookahead_s"):
         assert key in doc, key
     (run,) = doc["runs"]
     for key in ("reaction_ms", "capture_to_step_start_ms", "step_ms", "publish_to_first_command_ms",
@@ -98,5 +98,6 @@ def test_e2e_smoke_run_writes_every_field(tmp_path):
     assert loop["scheduled_ticks"] > 0 and {"median", "p99", "max"} <= set(loop["period_error_ms"])
     assert loop["chunks_accepted"] > 0 and loop["collision_knots_per_chunk"] > 0  # the check ran
     assert doc["executor_collision_check"] == "lazy" and doc["executor_arrival_tick"] is True
+    assert doc["executor_lookahead_s"] == 0.1  # as launch/sim.toml runs it
     assert run["delta"] == 3 and run["commands"] > 0
     assert {"reaction_p50_ms", "best_p50_ms", "met"} <= set(doc["target"])

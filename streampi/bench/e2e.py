@@ -218,7 +218,7 @@ def run_stack(args: argparse.Namespace, delta: int, policy: str, workdir: Path) 
 
 
 def executor_flags(args: argparse.Namespace) -> list[str]:
-    return [f for f, on in (("--no-collisions", args.no_collisions), ("--eager-collisions", args.eager_collisions),
+    return ["--lookahead", f"{args.lookahead:g}"] + [f for f, on in (("--no-collisions", args.no_collisions), ("--eager-collisions", args.eager_collisions),
                             ("--no-arrival-tick", args.no_arrival_tick), ("--realtime", args.realtime)) if on]
 
 
@@ -237,6 +237,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--image-size", type=int, default=96)
     p.add_argument("--fps", type=float, default=CONTROL_HZ)
     p.add_argument("--hz", type=float, default=200.0, help="executor rate")
+    p.add_argument("--lookahead", type=float, default=0.1,
+                   help="executor's plan look-ahead [s] (launch/sim.toml's; results before 2026-12-14 ran with 0)")
     p.add_argument("--no-collisions", action="store_true",
                    help="diagnostic: the executor skips its collision check of each chunk (to size that stage)")
     p.add_argument("--eager-collisions", action="store_true",
@@ -310,7 +312,7 @@ def main(argv: list[str]) -> int:
         "frames": args.frames, "cache": args.cache, "mode": args.mode, "policy_threads": args.threads, "policy_cpu": args.policy_cpu,
         "task": args.task, "image_size": args.image_size, "fps": args.fps, "executor_hz": args.hz,
         "executor_collision_check": "off" if args.no_collisions else ("eager" if args.eager_collisions else "lazy"),
-        "executor_arrival_tick": not args.no_arrival_tick, "executor_realtime": args.realtime, "wake": args.wake, "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
+        "executor_arrival_tick": not args.no_arrival_tick, "executor_realtime": args.realtime, "executor_lookahead_s": args.lookahead, "wake": args.wake, "clock_camera": args.clock_camera, "duration_s": args.duration, "deltas": args.deltas,
         "loadavg_start": load_start, "loadavg_end": loadavg(), "wall_s": time.monotonic() - t_start,
         "runs": runs, "target": {"reaction_p50_ms": TARGET_P50_MS, "best_p50_ms": p50, "met": met},
     }
