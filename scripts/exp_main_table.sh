@@ -3,9 +3,10 @@
 # Used for the rolling ball (sim/tasks/rolling_ball.py: a ball rolls at the arms at a random speed and
 # heading; one frame shows where it is, not where it goes) and the precision tasks cup_sleeve and pen_bottle.
 #  0) 240 expert episodes (recording seeds from 10000*SEED; episodes whose perturbed expert failed are
-#     dropped and replaced), lossless x264, DART-style joint noise 0.02 rad, at 30 fps;
+#     dropped and replaced), lossless x264, DART-style joint noise $PERTURB rad (default 0.02), at 30 fps;
 #  A) a single-frame model (T=1) from scratch, $STEPS_A steps, shared by every T (the paper fine-tunes
 #     StreamPI from a single-frame model), checked on the selection seeds 300000.. ($SELECT episodes);
+#     STEPS_A2=N trains it N steps more (runs <prefix>a2_t1) and the stages start from that instead;
 #  B) from A, each T for $STEPS_B steps with the paper's sampling: history gaps delta ~ U{3..7} and temporal
 #     masking of the earliest k ~ U{0..T-1} frames (the train defaults);
 #  E) evaluation on seeds 100000.. ($EPISODES episodes per cell), policy every 5 frames (sliding cache);
@@ -15,8 +16,9 @@
 #     unchanged), then stage B and the cells from it; runs <prefix>ap2_t1 / <prefix>bp2_*, cells p2_*;
 #  V) ablations ($VARIANTS): stage B at T=5 with one change each: causal (causal attention inside a unit),
 #     d1 (fixed history gap 1, i.e. the last 5 consecutive frames).
+# PERTURB sets the recording's joint noise (default 0.02 rad).
 # Runs go to $RUNS/<prefix><run> (the rolling ball's prefix is empty: it came first), cells to
-# $RUNS/eval/<tag><seed>_<cell>; scripts/report_rolling_ball.sh collects the rolling ball's.
+# $RUNS/eval/<tag><seed>_<cell>; scripts/report_main_table.sh TASK collects them.
 # CROSS=0 leaves out the T=5 model's cross-stream and tumbling cells.
 # CPU only. Usage: scripts/exp_main_table.sh TASK [run_dir] [seed] [T... | none]   (none: only the $VARIANTS)
 set -euo pipefail
@@ -29,6 +31,7 @@ TS=${*:-1 3 5}
 [ "$TS" = none ] && TS=""
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 STEPS_A=${STEPS_A:-3000}
+STEPS_A2=${STEPS_A2:-0}
 STEPS_B=${STEPS_B:-1500}
 EPISODES=${EPISODES:-100}
 SELECT=${SELECT:-30}
@@ -41,8 +44,9 @@ BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MO
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
 grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.cli record --task "$TASK" --episodes 240 \
-    --out "$DS" --workers 2 --seed $((10000 * SEED)) --codec libx264 --crf 0 --perturb-std 0.02 --perturb-gripper-std 0.002 \
-    --instruction "$PROMPT" --resume > "$RUNS/${PRE}record$SFX.log" 2>&1
+    --out "$DS" --workers 2 --seed $((10000 * SEED)) --codec libx264 --crf 0 --perturb-std "${PERTURB:-0.02}" --perturb-gripper-std 0.002 \
+    --instruction "$PROMPT" --resume > "$RUNS/${PRE}record$SFX.log" 2>&1 \
+    || grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log"  # finished short of 240 (perturbed experts failed): go on with it
 
 A=$RUNS/${PRE}a_t1$SFX
 [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A" \
@@ -50,6 +54,14 @@ A=$RUNS/${PRE}a_t1$SFX
 EVAL="--task $TASK --workers 2 --no-progress --interval 5"
 [ -f "$RUNS/eval/sel_${PRE}a$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$A/final" --frames 1 $EVAL \
     --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_${PRE}a$SFX"
+if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one more cosine cycle) before the stages
+  A2=$RUNS/${PRE}a2_t1$SFX
+  [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A2" \
+      --lr 5e-4 --warmup 20 --val-every 1000 --save-every 1000 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
+  [ -f "$RUNS/eval/sel_${PRE}a2$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$A2/final" --frames 1 $EVAL \
+      --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_${PRE}a2$SFX"
+  A=$A2
+fi
 
 INIT=$A B=${PRE}b C="" POOL_FLAGS=""
 if [ "$POOL" != 4 ]; then
