@@ -41,6 +41,7 @@ class TaskEnv:
         self._arm_geom_mask = np.zeros(self.sim.model.ngeom, bool)  # (ngeom,) geoms of either arm
         self._arm_geom_mask[self.geom_ids("left_")] = True
         self._arm_geom_mask[self.geom_ids("right_")] = True
+        self._grasp_sites = np.array([self.sim.model.site(f"{arm}_grasp").id for arm in ("left", "right")])
         self.steps = 0
         self.rng = np.random.default_rng(self.seed)
 
@@ -130,6 +131,14 @@ class TaskEnv:
         """Ids of every geom whose body name starts with ``prefix``."""
         m = self.sim.model
         return np.array([g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name.startswith(prefix)], int)
+
+    def named_geoms(self, *names: str) -> np.ndarray:
+        """Ids of the geoms called ``names``, in that order (for ``arm_contacts``)."""
+        return np.array([self.sim.model.geom(n).id for n in names], int)
+
+    def grasp_positions(self) -> np.ndarray:
+        """(2, 3) world positions of the left and right grasp sites (between the fingertips)."""
+        return self.sim.data.site_xpos[self._grasp_sites]
 
     def arm_contacts(self, geoms: np.ndarray) -> np.ndarray:
         """Which of ``geoms`` touch an arm geom right now: (len(geoms),) bool."""

@@ -96,7 +96,7 @@ class CupSleeve(TaskEnv):
         if sim.physics_steps % 10:  # 50 Hz is plenty for the outcome bookkeeping
             return
         bottom = cup_bottom(sim.body_pos("cup"), sim.body_quat("cup"))
-        self.touched |= bool(self.arm_contacts(np.array([sim.model.geom("cup").id]))[0])
+        self.touched |= bool(self.arm_contacts(self.named_geoms("cup"))[0])
         self.max_rise = max(self.max_rise, float(bottom[2]))
         if bottom[2] < SLEEVE_HEIGHT + 0.02:  # base at or below the carry height over the sleeve
             self.closest = min(self.closest, float(np.linalg.norm(bottom[:2] - self.sleeve_xy)))
@@ -111,7 +111,7 @@ class CupSleeve(TaskEnv):
     def success(self) -> bool:
         if not self.cup_in_sleeve():
             return False
-        return not bool(self.arm_contacts(np.array([self.sim.model.geom("cup").id]))[0])
+        return not bool(self.arm_contacts(self.named_geoms("cup"))[0])
 
     def task_state(self) -> dict:
         return {"cup": self.sim.body_pos("cup").tolist(), "cup_quat": self.sim.body_quat("cup").tolist(),

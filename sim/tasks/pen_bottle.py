@@ -95,7 +95,7 @@ class PenBottle(TaskEnv):
 
     @property
     def _pen_geom(self) -> np.ndarray:
-        return np.array([self.sim.model.geom("pen").id])
+        return self.named_geoms("pen")
 
     def success(self) -> bool:
         return self._settled_since is not None and self.sim.time - self._settled_since >= SETTLE

@@ -67,8 +67,7 @@ class RollingBall(TaskEnv):
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self._ball_geom = np.array([self.sim.model.geom("ball").id])
-        self._grasp_sites = np.array([self.sim.model.site(f"{arm}_grasp").id for arm in ("left", "right")])
+        self._ball_geom = self.named_geoms("ball")
         self._ball_qpos = self.sim.model.joint("ball_free").qposadr[0]
         self._seen_mocap = self.sim.model.body("ball_seen").mocapid[0]
         self._reset_outcome()
@@ -83,7 +82,7 @@ class RollingBall(TaskEnv):
         ball = sim.body_pos("ball")
         self.touched |= bool(self.arm_contacts(self._ball_geom)[0])
         if ball[0] >= END_X:
-            grasp_to_ball = np.linalg.norm(sim.data.site_xpos[self._grasp_sites] - ball, axis=1)  # (2,) left, right
+            grasp_to_ball = np.linalg.norm(self.grasp_positions() - ball, axis=1)  # (2,) left, right
             self.closest = min(self.closest, float(grasp_to_ball.min()))
             self.caught |= self.closest <= CATCH_RADIUS
 

@@ -46,8 +46,7 @@ class RollingBottle(TaskEnv):
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self._bottle_geom = np.array([self.sim.model.geom("bottle").id])
-        self._grasp_sites = np.array([self.sim.model.site(f"{arm}_grasp").id for arm in ("left", "right")])
+        self._bottle_geom = self.named_geoms("bottle")
         self._reset_outcome()
 
     def _reset_outcome(self) -> None:
@@ -59,7 +58,7 @@ class RollingBottle(TaskEnv):
         bottle = sim.body_pos("bottle")
         self.touched |= bool(self.arm_contacts(self._bottle_geom)[0])
         self.max_rise = max(self.max_rise, float(bottle[2] - RADIUS))
-        grasp_to_bottle = np.linalg.norm(sim.data.site_xpos[self._grasp_sites] - bottle, axis=1)  # (2,) left, right
+        grasp_to_bottle = np.linalg.norm(self.grasp_positions() - bottle, axis=1)  # (2,) left, right
         self.closest = min(self.closest, float(grasp_to_bottle.min()))
 
     def _randomize(self, rng: np.random.Generator, options: dict) -> None:

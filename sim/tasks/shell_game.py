@@ -117,7 +117,7 @@ class ShellGame(TaskEnv):
             raise ValueError(f"shell_game: swaps must be one of {tuple(SWAP_SETS)}, got {swaps!r}")
         self.swap_set = SWAP_SETS[swaps]
         super().__init__(seed, image_size, level)
-        self._cup_geoms = np.array([self.sim.model.geom(f"cup{i}_body").id for i in range(3)])
+        self._cup_geoms = self.named_geoms(*(f"cup{i}_body" for i in range(3)))
         self.pattern, self.start_slot, self.pairs = "L", 0, []
         self.touched = np.zeros(3, bool)
 
