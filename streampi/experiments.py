@@ -26,6 +26,12 @@ def _label(r: dict) -> str:
     return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']} {spacing}{extra}"
 
 
+def upper_median(values) -> float:
+    """The middle value (the upper one of an even count): always one of the episodes' own numbers."""
+    ordered = sorted(values)
+    return ordered[len(ordered) // 2]
+
+
 def touch_split(result: dict) -> tuple[int, int] | None:
     """Shell game: (episodes in which an arm touched any cup, of those the ones that touched only the
     right one), separating motor failures (no touch) from wrong choices; None for other tasks."""
@@ -62,12 +68,11 @@ def bottle_split(result: dict) -> dict | None:
     eps = result.get("episodes_detail") or []
     if not eps or "touched_bottle" not in eps[0]:
         return None
-    closest = sorted(e["closest_cm"] for e in eps)
     rolls = [e["roll_cm"] for e in eps] if "roll_cm" in eps[0] else roll_lengths([e["seed"] for e in eps])
     long_ = [e["success"] for e, r in zip(eps, rolls) if r >= LONG_ROLL_CM]
     short = [e["success"] for e, r in zip(eps, rolls) if r < LONG_ROLL_CM]
     return {"touched": sum(e["touched_bottle"] for e in eps), "raised_1cm": sum(e["max_rise_cm"] > 1 for e in eps),
-            "median_closest_cm": closest[len(closest) // 2], "short_roll": [sum(short), len(short)], "long_roll": [sum(long_), len(long_)]}
+            "median_closest_cm": upper_median(e["closest_cm"] for e in eps), "short_roll": [sum(short), len(short)], "long_roll": [sum(long_), len(long_)]}
 
 
 STRAIGHT_CM = 4.0  # rolling ball: a ball that drifts less than this sideways is caught by going straight ahead
@@ -80,10 +85,9 @@ def ball_split(result: dict) -> dict | None:
     eps = result.get("episodes_detail") or []
     if not eps or "drift_cm" not in eps[0]:
         return None
-    closest = sorted(e["closest_cm"] for e in eps)
     straight = [e["success"] for e in eps if e["drift_cm"] < STRAIGHT_CM]
     angled = [e["success"] for e in eps if e["drift_cm"] >= STRAIGHT_CM]
-    return {"touched": sum(e["touched_ball"] for e in eps), "median_closest_cm": closest[len(closest) // 2],
+    return {"touched": sum(e["touched_ball"] for e in eps), "median_closest_cm": upper_median(e["closest_cm"] for e in eps),
             "straight": [sum(straight), len(straight)], "angled": [sum(angled), len(angled)]}
 
 
@@ -101,7 +105,7 @@ def outcome_counts(result: dict) -> dict:
         if isinstance(values[0], bool):
             out[k] = sum(values)
         elif isinstance(values[0], (int, float)):
-            out[f"median_{k}"] = sorted(values)[len(values) // 2]
+            out[f"median_{k}"] = upper_median(values)
         elif isinstance(values[0], str):
             out[f"success_by_{k}"] = {v: [sum(e["success"] for e in eps if e[k] == v), values.count(v)] for v in sorted(set(values))}
     return out
