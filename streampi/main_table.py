@@ -1,0 +1,114 @@
+"""The main table across tasks (single-frame T=1 vs StreamPI T=3, T=5), read from the per-task results that
+``python -m streampi.experiments report`` committed under ``docs/results/``; nothing is re-run.
+
+    python -m streampi.main_table          # writes docs/results/main_table.{md,json}
+
+Each row names, per T, the run of each training seed whose cell it takes (train T = eval T, policy spacing as
+the task's table has it, no test-time jitter, no table lift). A task whose results file is missing is listed
+as not run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from streampi.bench.report import RESULTS_DIR, format_table
+
+
+@dataclass(frozen=True)
+class Row:
+    task: str
+    results: str  # docs/results/<results>.json
+    runs: dict[int, tuple[str, ...]]  # T -> the run of training seed 0, 1, ...
+    setup: str = ""
+    not_run: str = "not run"  # what the table says while the results file is missing
+
+
+ROWS = (
+    Row("shell game", "shell_game_run5", {1: ("w7dg_t1", "w7dg_t1_s1"), 3: ("w7dg_t3", "w7dg_t3_s1"), 5: ("w7dg_t5", "w7dg_t5_s1")},
+        "level touch, no shuffle, δ=7, two DAgger rounds; seed 1 repeats only the last two stages"),
+    Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
+        "front camera, δ=5"),
+    Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
+        "front camera, δ=5"),
+    Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
+        "front camera, δ=5"),
+    Row("pen into bottle", "pen_bottle", {1: ("pb_b_t1",), 3: ("pb_b_t3",), 5: ("pb_b_t5",)}, "front camera, δ=5",
+        "not run: its single-frame model moved the pen in 1 of 30 selection episodes ([pen_bottle_selection](pen_bottle_selection.md))"),
+)
+
+
+def find_cell(cells: list[dict], run: str, frames: int) -> dict | None:
+    """The cell evaluating ``run`` at its own T: plain (no jitter, no lift), sliding unless T=1."""
+    for c in cells:
+        label = c["label"]
+        if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label or "δ~U" in label:
+            continue
+        if frames == 1 or "sliding" in label:
+            return c
+    return None
+
+
+def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict:
+    out = []
+    for row in rows:
+        path = results_dir / f"{row.results}.json"
+        entry: dict = {"task": row.task, "results": path.name, "setup": row.setup, "by_T": {}}
+        if not path.exists():
+            entry["not_run"] = row.not_run
+            out.append(entry)
+            continue
+        cells = json.loads(path.read_text())["cells"]
+        for frames, runs in row.runs.items():
+            found = [find_cell(cells, run, frames) for run in runs]
+            entry["by_T"][str(frames)] = [None if c is None else {"run": run, "successes": c["successes"], "episodes": c["episodes"],
+                                                                  "wilson95": c["wilson95"]}
+                                          for run, c in zip(runs, found)]
+        out.append(entry)
+    return {"rows": out}
+
+
+def _rate(cells: list[dict | None]) -> tuple[str, float | None]:
+    got = [c for c in cells if c]
+    if not got:
+        return "–", None
+    text = " / ".join(f"{100 * c['successes'] / c['episodes']:.0f}" if c else "–" for c in cells) + " %"
+    mean = sum(c["successes"] / c["episodes"] for c in got) / len(got)
+    return text, mean
+
+
+def markdown(table: dict) -> str:
+    header = ["task", "T=1 (single frame)", "T=3", "T=5", "T=5 − T=1 (mean)", "episodes", "setup"]
+    lines = []
+    for e in table["rows"]:
+        link = f"[{e['task']}]({e['results'].replace('.json', '.md')})"
+        if "not_run" in e:
+            lines.append([e["task"], e["not_run"], "", "", "", "", e["setup"]])
+            continue
+        texts, means = zip(*(_rate(e["by_T"].get(str(t), [])) for t in (1, 3, 5)))
+        gap = f"{100 * (means[2] - means[0]):+.0f} points" if means[0] is not None and means[2] is not None else "–"
+        eps = {c["episodes"] for cs in e["by_T"].values() for c in cs if c}
+        lines.append([link, *texts, gap, "/".join(str(n) for n in sorted(eps)) or "–", e["setup"]])
+    return format_table(header, lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m streampi.main_table", description=__doc__.splitlines()[0])
+    ap.add_argument("--results-dir", type=Path, default=RESULTS_DIR)
+    args = ap.parse_args(argv)
+    table = build(args.results_dir)
+    md = markdown(table)
+    intro = ("# Main table\n\nSuccess rate per task, single-frame baseline (T=1) vs StreamPI (T=3, T=5), trained on the same "
+             "data for the same steps; each cell gives training seed 0 / seed 1 on the same evaluation seeds (100000..). "
+             "Made by `python -m streampi.main_table` from the per-task results linked in the first column, which give "
+             "the commands, wall times and the ablations. All of it ran on a 2-core CPU machine (no GPU).\n\n")
+    (args.results_dir / "main_table.md").write_text(intro + md + "\n")
+    (args.results_dir / "main_table.json").write_text(json.dumps(table, indent=1) + "\n")
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,38 @@
+"""The cross-task main table: which cell of a task's results it takes, and how it reads a missing task."""
+import json
+
+from streampi.main_table import Row, build, find_cell, markdown
+
+
+def _cell(label, k, n=100):
+    return {"label": label, "successes": k, "episodes": n, "wilson95": [0.0, 1.0]}
+
+
+CELLS = [_cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5, lift 2 cm", 99),  # lifted: not the plain cell
+         _cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5", 30),
+         _cell("b_t5: train T=5, 1500 steps → eval T=1 tumbling δ=5", 98),  # cross-stream: not T=5's cell
+         _cell("b_t5: train T=5, 1500 steps → eval T=5 tumbling δ=5", 97),  # tumbling: T=5's cell is the sliding one
+         _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ~U{3..7}", 96),  # test-time jitter
+         _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5", 50),
+         _cell("b_t1_s1: train T=1, 1500 steps → eval T=1 tumbling δ=7", 20),
+         _cell("b_t5_s1: train T=5, 1500 steps → eval T=5 sliding δ=7", 40)]
+
+
+def test_find_cell_takes_the_plain_cell_at_the_trained_T():
+    assert find_cell(CELLS, "b_t1", 1)["successes"] == 30
+    assert find_cell(CELLS, "b_t5", 5)["successes"] == 50
+    assert find_cell(CELLS, "b_t1_s1", 1)["successes"] == 20  # at T=1 either cache is the same model
+    assert find_cell(CELLS, "b_t3", 3) is None
+
+
+def test_table_rows_gap_and_missing_task(tmp_path):
+    (tmp_path / "task_a.json").write_text(json.dumps({"cells": CELLS}))
+    rows = (Row("task a", "task_a", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")}, "front camera"),
+            Row("task b", "task_b", {1: ("x",)}, not_run="not run: too hard"))
+    table = build(tmp_path, rows)
+    a, b = table["rows"]
+    assert [c["successes"] for c in a["by_T"]["1"]] == [30, 20] and a["by_T"]["3"] == [None, None]
+    assert b["not_run"] == "not run: too hard"
+    md = markdown(table)
+    assert "| [task a](task_a.md) | 30 / 20 % | – | 50 / 40 % | +20 points | 100 | front camera |" in md
+    assert "| task b | not run: too hard |" in md
