@@ -123,6 +123,13 @@ def test_outcome_tells_how_far_a_failed_episode_got(env):
         assert not any(v for k, v in after_hold.items() if k != "closest_cm") and after_hold["closest_cm"] > 5
     if env.name == "cup_sleeve":
         assert after_expert["touched_cup"] and after_expert["entered"] and after_expert["upright_at_end"]
-        assert after_expert["lifted_cm"] > 4 and after_expert["closest_cm"] < 1.5  # carried over the sleeve, set in it
-        assert not after_hold["touched_cup"] and not after_hold["entered"] and after_hold["lifted_cm"] < 0.5
+        assert after_expert["raised_cm"] > 4 and after_expert["closest_cm"] < 1.5  # carried over the sleeve, set in it
+        assert not after_hold["touched_cup"] and not after_hold["entered"] and after_hold["raised_cm"] < 0.5
         assert after_hold["position"] == after_expert["position"] in ("center", "left-far", "right-far", "left-near", "right-near")
+        from sim.tasks.cup_sleeve import CUP_RADIUS
+
+        env.reset()  # a cup knocked onto its side is not a lifted one
+        env.set_free_pose("cup", [0.22, 0.0, CUP_RADIUS], quat=(np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0))
+        for _ in range(10):
+            env.advance(E.ready_q14())
+        assert env.outcome()["raised_cm"] <= 0.0

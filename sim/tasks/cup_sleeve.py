@@ -95,9 +95,11 @@ class CupSleeve(TaskEnv):
     def _pre_step(self, sim) -> None:
         if sim.physics_steps % 10:  # 50 Hz is plenty for the outcome bookkeeping
             return
-        bottom = cup_bottom(sim.body_pos("cup"), sim.body_quat("cup"))
+        centre = sim.body_pos("cup")
+        bottom = cup_bottom(centre, sim.body_quat("cup"))
         self.touched |= bool(self.arm_contacts(self.named_geoms("cup"))[0])
-        self.max_rise = max(self.max_rise, float(bottom[2]))
+        # the centre above its standing height (a cup knocked onto its side reads below zero, not as a lift)
+        self.max_rise = max(self.max_rise, float(centre[2]) - CUP_HEIGHT / 2)
         if bottom[2] < SLEEVE_HEIGHT + 0.02:  # base at or below the carry height over the sleeve
             self.closest = min(self.closest, float(np.linalg.norm(bottom[:2] - self.sleeve_xy)))
         self.entered |= self.cup_in_sleeve()
@@ -119,7 +121,7 @@ class CupSleeve(TaskEnv):
 
     def outcome(self) -> dict:
         up = float(self.sim.data.body("cup").xmat.reshape(3, 3)[2, 2])
-        return {"position": self.position, "touched_cup": self.touched, "lifted_cm": round(100 * self.max_rise, 1),
+        return {"position": self.position, "touched_cup": self.touched, "raised_cm": round(100 * self.max_rise, 1),
                 "closest_cm": round(100 * self.closest, 1), "entered": self.entered, "upright_at_end": up > 0.95}
 
     def expert(self) -> "CupSleeveExpert":
