@@ -12,7 +12,7 @@ EVALS=""
 LOGS=""
 for sfx in "" _s1; do
   for p in "" p2_; do  # 9 tokens per view; POOL=2: 36
-    for c in t1 t3 t5 t5x1 t5x3 t5t causal d1; do
+    for c in t1 t3 t5 t5x1 t5x3 t5t causal d1 t1_more t5_more; do  # *_more: more episodes of a cell, later seeds
       [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
     done
   done

@@ -34,7 +34,7 @@ ROWS = (
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
-        "front camera, δ=5"),
+        "front camera, δ=5; one training seed; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes"),
     Row("pen into bottle", "pen_bottle", {1: ("pb_b_t1",), 3: ("pb_b_t3",), 5: ("pb_b_t5",)}, "front camera, δ=5",
         "not run: its single-frame model moved the pen in 1 of 30 selection episodes ([pen_bottle_selection](pen_bottle_selection.md))"),
 )
@@ -80,7 +80,7 @@ def _rate(cells: list[dict | None]) -> tuple[str, float | None]:
 
 
 def markdown(table: dict) -> str:
-    header = ["task", "T=1 (single frame)", "T=3", "T=5", "T=5 − T=1 (mean)", "episodes", "setup"]
+    header = ["task", "T=1 (single frame)", "T=3", "T=5", "T=5 − T=1 (mean, percentage points)", "episodes", "setup"]
     lines = []
     for e in table["rows"]:
         link = f"[{e['task']}]({e['results'].replace('.json', '.md')})"
@@ -88,7 +88,7 @@ def markdown(table: dict) -> str:
             lines.append([e["task"], e["not_run"], "", "", "", "", e["setup"]])
             continue
         texts, means = zip(*(_rate(e["by_T"].get(str(t), [])) for t in (1, 3, 5)))
-        gap = f"{100 * (means[2] - means[0]):+.0f} points" if means[0] is not None and means[2] is not None else "–"
+        gap = f"{100 * (means[2] - means[0]):+.0f} pp" if means[0] is not None and means[2] is not None else "–"
         eps = {c["episodes"] for cs in e["by_T"].values() for c in cs if c}
         lines.append([link, *texts, gap, "/".join(str(n) for n in sorted(eps)) or "–", e["setup"]])
     return format_table(header, lines)

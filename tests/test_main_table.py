@@ -34,5 +34,5 @@ def test_table_rows_gap_and_missing_task(tmp_path):
     assert [c["successes"] for c in a["by_T"]["1"]] == [30, 20] and a["by_T"]["3"] == [None, None]
     assert b["not_run"] == "not run: too hard"
     md = markdown(table)
-    assert "| [task a](task_a.md) | 30 / 20 % | – | 50 / 40 % | +20 points | 100 | front camera |" in md
+    assert "| [task a](task_a.md) | 30 / 20 % | – | 50 / 40 % | +20 pp | 100 | front camera |" in md
     assert "| task b | not run: too hard |" in md
