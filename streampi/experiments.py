@@ -91,6 +91,7 @@ def ball_split(result: dict) -> dict | None:
             "straight": [sum(straight), len(straight)], "angled": [sum(angled), len(angled)]}
 
 
+# what streampi.evaluate stores for every episode besides the task's outcome() (and its pattern, a label like the others)
 _RUN_FIELDS = {"seed", "success", "frames", "rejected", "table_lifts", "mean_step_s", "swaps", "answer"}
 
 

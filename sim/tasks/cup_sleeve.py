@@ -9,6 +9,7 @@ sleeve's axis, bottom on the table) and the gripper has let go of it.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 
 import numpy as np
 
@@ -97,12 +98,16 @@ class CupSleeve(TaskEnv):
             return
         centre = sim.body_pos("cup")
         bottom = cup_bottom(centre, sim.body_quat("cup"))
-        self.touched |= bool(self.arm_contacts(self.named_geoms("cup"))[0])
+        self.touched |= bool(self.arm_contacts(self._cup_geom)[0])
         # the centre above its standing height (a cup knocked onto its side reads below zero, not as a lift)
         self.max_rise = max(self.max_rise, float(centre[2]) - CUP_HEIGHT / 2)
         if bottom[2] < SLEEVE_HEIGHT + 0.02:  # base at or below the carry height over the sleeve
             self.closest = min(self.closest, float(np.linalg.norm(bottom[:2] - self.sleeve_xy)))
         self.entered |= self.cup_in_sleeve()
+
+    @cached_property
+    def _cup_geom(self) -> np.ndarray:
+        return self.named_geoms("cup")
 
     def cup_in_sleeve(self) -> bool:
         p = self.sim.body_pos("cup")
@@ -113,7 +118,7 @@ class CupSleeve(TaskEnv):
     def success(self) -> bool:
         if not self.cup_in_sleeve():
             return False
-        return not bool(self.arm_contacts(self.named_geoms("cup"))[0])
+        return not bool(self.arm_contacts(self._cup_geom)[0])
 
     def task_state(self) -> dict:
         return {"cup": self.sim.body_pos("cup").tolist(), "cup_quat": self.sim.body_quat("cup").tolist(),

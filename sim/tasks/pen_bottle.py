@@ -13,6 +13,8 @@ after inserting it does not count.
 """
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from sim import experts as E
@@ -93,7 +95,7 @@ class PenBottle(TaskEnv):
         elif self._settled_since is None:
             self._settled_since = sim.time
 
-    @property
+    @cached_property
     def _pen_geom(self) -> np.ndarray:
         return self.named_geoms("pen")
 
