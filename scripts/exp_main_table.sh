@@ -52,14 +52,17 @@ A=$RUNS/${PRE}a_t1$SFX
 [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A" \
     --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume --out "$A" > "$A.log" 2>&1
 EVAL="--task $TASK --workers 2 --no-progress --interval 5"
-[ -f "$RUNS/eval/sel_${PRE}a$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$A/final" --frames 1 $EVAL \
-    --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_${PRE}a$SFX"
+# check NAME RUN: the single-frame RUN on the selection seeds into $RUNS/eval/sel_<prefix>NAME<seed> (skipped when done)
+check() {
+  [ -f "$RUNS/eval/sel_$PRE$1$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$2/final" --frames 1 $EVAL \
+      --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_$PRE$1$SFX"
+}
+check a "$A"
 if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one more cosine cycle) before the stages
   A2=$RUNS/${PRE}a2_t1$SFX
   [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A2" \
       --lr 5e-4 --warmup 20 --val-every 1000 --save-every 1000 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
-  [ -f "$RUNS/eval/sel_${PRE}a2$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$A2/final" --frames 1 $EVAL \
-      --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_${PRE}a2$SFX"
+  check a2 "$A2"
   A=$A2
 fi
 
@@ -71,8 +74,7 @@ if [ "$POOL" != 4 ]; then
   [ -f "$AP/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS --threads 2 --frames 1 \
       --steps "$STEPS_P" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume \
       --out "$AP" > "$AP.log" 2>&1
-  [ -f "$RUNS/eval/sel_${PRE}ap$POOL$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$AP/final" --frames 1 $EVAL \
-      --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_${PRE}ap$POOL$SFX"
+  check "ap$POOL" "$AP"
   INIT=$AP B=${PRE}bp$POOL C=p${POOL}_
 fi
 
