@@ -15,7 +15,13 @@
 #     grid pooled 2x2 instead of 4x4 (36 tokens per view instead of 9; pooling has no weights, so A loads
 #     unchanged), then stage B and the cells from it; runs <prefix>ap2_t1 / <prefix>bp2_*, cells p2_*;
 #  V) ablations ($VARIANTS): stage B at T=5 with one change each: causal (causal attention inside a unit),
-#     d1 (fixed history gap 1, i.e. the last 5 consecutive frames).
+#     d1 (fixed history gap 1, i.e. the last 5 consecutive frames);
+#  D) (DAGGER=K) K DAgger rounds after B, as the shell game had (scripts/exp_shell_game_dart.sh): round k records
+#     $DAGGER_EPS episodes (default 120; seeds 5000+1000(k-1) + 10000*SEED) in which the previous stage's T=5 model
+#     moves the arms (sliding cache, every 5 frames) and the expert's chunks are the labels (record --driver), adds
+#     them to the previous round's data, and fine-tunes every T from its own previous stage for $STEPS_D steps
+#     (default $STEPS_B) on it: the same data and steps for every T; runs <prefix>dg<k>_t<T>, cells dg<k>_t<T>
+#     and the T=5 model at T=1 (dg<k>_t5x1: does it use its history?).
 # PERTURB sets the recording's joint noise (default 0.02 rad).
 # Runs go to $RUNS/<prefix><run> (the rolling ball's prefix is empty: it came first), cells to
 # $RUNS/eval/<tag><seed>_<cell>; scripts/report_main_table.sh TASK collects them.
@@ -78,7 +84,8 @@ if [ "$POOL" != 4 ]; then
   INIT=$AP B=${PRE}bp$POOL C=p${POOL}_
 fi
 
-# stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done)
+# stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done;
+# a later --dataset or --init flag overrides $BASE's: argparse keeps the last)
 stage() {
   local out=$1 frames=$2 steps=$3
   shift 3
@@ -108,3 +115,24 @@ case "${CROSS:-1} $TS " in 1*" 5 "*)  # CROSS=0: only the T cells
   cell "${C}t5x1" "${B}_t5$SFX" 1 sliding; cell "${C}t5x3" "${B}_t5$SFX" 3 sliding; cell "${C}t5t" "${B}_t5$SFX" 5 tumbling ;;
 esac
 for v in ${VARIANTS:-}; do cell "$C$v" "${B}_$v$SFX" 5 sliding; done
+
+# D: DAgger rounds (DAGGER=K), each from the previous stage: B, then dg1, dg2, ...
+PREV=$B PREV_DS=$DS
+for K in $(seq 1 "${DAGGER:-0}"); do
+  [ -f "$RUNS/${PREV}_t5$SFX/final/model.safetensors" ] || { echo "DAgger round $K needs the T=5 model ${PREV}_t5$SFX" >&2; exit 1; }
+  DG=${PRE}dg$K DSK=$RUNS/${TAG}_dagger$K$SFX
+  if [ ! -f "$DSK/.done" ]; then
+    [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
+    n=$(( $($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$PREV_DS/meta/info.json") + ${DAGGER_EPS:-120} ))
+    $PY -m streampi.cli record --task "$TASK" --episodes "$n" --out "$DSK" --workers 2 --resume \
+        --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
+        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
+  fi
+  for T in $TS; do
+    INIT=$RUNS/${PREV}_t$T$SFX stage "$RUNS/${DG}_t$T$SFX" "$T" "${STEPS_D:-$STEPS_B}" --dataset "$DSK"
+  done
+  wait
+  for T in $TS; do cell "dg${K}_t$T" "${DG}_t$T$SFX" "$T" sliding; done
+  case " $TS " in *" 5 "*) cell "dg${K}_t5x1" "${DG}_t5$SFX" 1 sliding ;; esac
+  PREV=$DG PREV_DS=$DSK
+done

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Collects one task's evaluations of scripts/exp_main_table.sh (both training seeds, POOL=2 cells and the
-# ablation variants where run) into docs/results/<task>.{md,json,png}; the text above the table is
+# Collects one task's evaluations of scripts/exp_main_table.sh (both training seeds, POOL=2 cells, the
+# ablation variants and the DAgger rounds where run) into docs/results/<task>.{md,json,png}; the text above the table is
 # $RUNS/notes_<tag>.md. Cells that were not evaluated are left out.
 # Usage: scripts/report_main_table.sh TASK [run_dir]
 set -euo pipefail
@@ -16,7 +16,14 @@ for sfx in "" _s1; do
       [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
     done
   done
-  for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b_causal b_d1 ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1; do
+  DG_RUNS=""
+  for k in 1 2 3 4; do  # DAgger rounds
+    for c in t1 t3 t5 t5x1; do
+      [ -f "$RUNS/eval/$TAG${sfx}_dg${k}_$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_dg${k}_$c.json"
+    done
+    DG_RUNS="$DG_RUNS dg${k}_t1 dg${k}_t3 dg${k}_t5"
+  done
+  for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b_causal b_d1 ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1 $DG_RUNS; do
     [ -f "$RUNS/$PRE$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$PRE$d$sfx/train_log.jsonl"
   done
 done
