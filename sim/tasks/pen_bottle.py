@@ -73,15 +73,18 @@ class PenBottle(TaskEnv):
         return p - axis * PEN_HALF, p + axis * PEN_HALF
 
     def pen_in(self, i: int) -> bool:
-        bottom, _ = self.pen_ends()
+        return self._end_in(self.pen_ends()[0], i)
+
+    def _end_in(self, bottom: np.ndarray, i: int) -> bool:
+        """Whether a pen whose lower end is at ``bottom`` stands in bottle ``i``."""
         return bool(np.linalg.norm(bottom[:2] - self.bottles[i]) < BOTTLE_INNER and bottom[2] < BOTTLE_HEIGHT - 0.02)
 
     def _pre_step(self, sim) -> None:
         if sim.physics_steps % 10:  # bookkeeping at 50 Hz is plenty
             return
         held = bool(self.arm_contacts(self._pen_geom)[0])
-        inside = self.pen_in(1)
         bottom, _ = self.pen_ends()
+        inside = self._end_in(bottom, 1)
         self.touched |= held
         self.out_of_source |= bool(bottom[2] > BOTTLE_HEIGHT)
         if bottom[2] < BOTTLE_HEIGHT + 0.03:
