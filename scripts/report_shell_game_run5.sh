@@ -13,10 +13,10 @@ for stage in w7dg w7; do for c in t1 t3 t5s; do add "$E/${stage}_none_${c}_i7.js
 for c in t5x1 t5x3 t5x8 t5t t5j; do add "$E/w7dg_none_${c}_i7.json"; done          # cross-stream and cache
 for c in t1 t3 t5s; do add "$E/w7dg_s1_none_${c}_i7.json"; done                       # training seed 1
 for s in short short2; do for c in t1 t3 t5s; do add "$E/${s}_none_${c}_i7.json"; done; done  # exp_shell_game_short.sh
-for a in ab_bi ab_causal ab_d1 ab_rand; do for c in t5s t5j; do add "$E/${a}_none_${c}_i7.json"; done; done
+for a in ab_bi ab_causal ab_d1 ab_rand; do for c in t3 t5s t5j; do add "$E/${a}_none_${c}_i7.json"; done; done
 LOGS=""
 for d in w7_t1 w7_t3 w7_t5 w7dg_t1 w7dg_t3 w7dg_t5 w7_t1_s1 w7_t3_s1 w7_t5_s1 w7dg_t1_s1 w7dg_t3_s1 w7dg_t5_s1 \
-         ab_bi_t5 ab_causal_t5 ab_d1_t5 ab_rand_t5 short_t1 short_t3 short_t5 short2_t1 short2_t5; do
+         ab_bi_t3 ab_causal_t3 ab_bi_t5 ab_causal_t5 ab_d1_t5 ab_rand_t5 short_t1 short_t3 short_t5 short2_t1 short2_t5; do
   [ -f "$RUNS/$d/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d/train_log.jsonl"
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
