@@ -21,7 +21,9 @@ for sfx in "" _s1; do
     for c in t1 t3 t5 t5x1; do
       [ -f "$RUNS/eval/$TAG${sfx}_dg${k}_$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_dg${k}_$c.json"
     done
-    DG_RUNS="$DG_RUNS dg${k}_t1 dg${k}_t3 dg${k}_t5"
+    # dg<k>own_t1: T=1 fine-tuned on a round driven by T=1 itself (the rolling ball's fairness check, seed 1)
+    [ -f "$RUNS/eval/$TAG${sfx}_dg${k}own_t1.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_dg${k}own_t1.json"
+    DG_RUNS="$DG_RUNS dg${k}_t1 dg${k}_t3 dg${k}_t5 dg${k}own_t1"
   done
   for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b_causal b_d1 ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1 $DG_RUNS; do
     [ -f "$RUNS/$PRE$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$PRE$d$sfx/train_log.jsonl"
