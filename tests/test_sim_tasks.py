@@ -10,6 +10,7 @@ import pytest
 import sim
 from sim import experts as E
 from sim.cli import run_episode
+from sim.tasks.cup_sleeve import CUP_RADIUS
 
 IMPLEMENTED = list(sim.TASKS)
 SEEDS = 3
@@ -126,8 +127,6 @@ def test_outcome_tells_how_far_a_failed_episode_got(env):
         assert after_expert["raised_cm"] > 4 and after_expert["closest_cm"] < 1.5  # carried over the sleeve, set in it
         assert not after_hold["touched_cup"] and not after_hold["entered"] and after_hold["raised_cm"] < 0.5
         assert after_hold["position"] == after_expert["position"] in ("center", "left-far", "right-far", "left-near", "right-near")
-        from sim.tasks.cup_sleeve import CUP_RADIUS
-
         env.reset()  # a cup knocked onto its side is not a lifted one
         env.set_free_pose("cup", [0.22, 0.0, CUP_RADIUS], quat=(np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0))
         for _ in range(10):

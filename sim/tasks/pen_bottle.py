@@ -72,9 +72,6 @@ class PenBottle(TaskEnv):
             axis = -axis
         return p - axis * PEN_HALF, p + axis * PEN_HALF
 
-    def pen_in(self, i: int) -> bool:
-        return self._end_in(self.pen_ends()[0], i)
-
     def _end_in(self, bottom: np.ndarray, i: int) -> bool:
         """Whether a pen whose lower end is at ``bottom`` stands in bottle ``i``."""
         return bool(np.linalg.norm(bottom[:2] - self.bottles[i]) < BOTTLE_INNER and bottom[2] < BOTTLE_HEIGHT - 0.02)
