@@ -244,3 +244,47 @@ class Expert:
             return np.tile(ready_q14().astype(np.float32), (horizon, 1))
         return self.plan.sample(times).astype(np.float32)
 
+
+
+class CarryExpert(Expert):
+    """One arm carries a held object over its target, corrects what is left of the offset twice (the
+    arm's tracking error under joint friction is a few mm, more than the play these tasks allow),
+    then puts the object down: the stage machine the cup and pen experts share.
+
+    A subclass plans the carry (sets ``self.arm``, ``self.over`` — the carry pose above the target —
+    and ``self.plan``), says how far the held object still is from its target and plans the descent.
+    """
+
+    def reset(self) -> None:
+        super().reset()
+        self.stage = 0  # 0 nothing planned, 1-2 correcting, 3 ready to put down, 4 putting down
+
+    def update(self, priv: dict) -> None:
+        if self.plan is None:
+            self._plan_carry(priv)
+            self.stage = 1
+        elif self.stage in (1, 2) and priv["time"] >= self.plan.end:
+            self._correct(priv)  # twice: the second pass removes what the first move left
+        elif self.stage == 3 and priv["time"] >= self.plan.end:
+            self._plan_put_down(priv)
+            self.stage = 4
+
+    def _plan_carry(self, priv: dict) -> None:
+        raise NotImplementedError
+
+    def _placement_error(self, priv: dict) -> np.ndarray:
+        """(2,) [m] world x, y from where the held object's lower end is to where it should be."""
+        raise NotImplementedError
+
+    def _plan_put_down(self, priv: dict) -> None:
+        raise NotImplementedError
+
+    def _correct(self, priv: dict) -> None:
+        dx, dy = self._placement_error(priv)
+        self.over = offset(self.arm, self.over, [dx, dy, 0.0])
+        self.plan.then(0.25, self._q(self.over, CLOSED)).then(0.35, self._q(self.over, CLOSED))
+        self.stage += 1
+
+    def _q(self, q6: np.ndarray, gripper: float) -> np.ndarray:
+        """Both arms' targets: ``self.arm`` at ``q6`` with ``gripper``, the other at the ready pose."""
+        return with_arm(ready_q14(), self.arm, q6, gripper)

@@ -133,24 +133,12 @@ class CupSleeve(TaskEnv):
         return CupSleeveExpert()
 
 
-class CupSleeveExpert(E.Expert):
+class CupSleeveExpert(E.CarryExpert):
     """Grasp the cup from above, carry it over the sleeve, correct the remaining offset between cup
-    and sleeve (the arm's tracking error under joint friction is a few mm), lower it in, let go."""
+    and sleeve twice, lower it in, let go."""
 
     task = "cup_sleeve"
     GRASP_BELOW_TOP = 0.03  # grasp point this far below the cup's rim [m]
-
-    def reset(self) -> None:
-        super().reset()
-        self.stage = 0
-
-    def update(self, priv: dict) -> None:
-        if self.plan is None:
-            self._plan_carry(priv)
-        elif self.stage in (1, 2) and priv["time"] >= self.plan.end:
-            self._correct(priv)  # twice: the second pass removes what the first move left
-        elif self.stage == 3 and priv["time"] >= self.plan.end:
-            self._plan_place()
 
     def _plan_carry(self, priv: dict) -> None:
         cup, sleeve = np.array(priv["cup"]), np.array(priv["sleeve"])
@@ -166,23 +154,16 @@ class CupSleeveExpert(E.Expert):
         plan = E.Keyframes().add(priv["time"], q0)
         plan.then(0.8, self._q(above, E.OPEN)).then(0.4, self._q(grasp, E.OPEN)).then(0.3, self._q(grasp, E.CLOSED))
         plan.then(0.5, self._q(lift, E.CLOSED)).then(0.9, self._q(self.over, E.CLOSED)).then(0.3, self._q(self.over, E.CLOSED))
-        self.plan, self.stage = plan, 1
+        self.plan = plan
 
-    def _correct(self, priv: dict) -> None:
+    def _placement_error(self, priv: dict) -> np.ndarray:
         sleeve = np.array(priv["sleeve"])
         bottom = cup_bottom(np.array(priv["cup"]), np.array(priv["cup_quat"]))
-        err = np.array([sleeve[0] - bottom[0], sleeve[1] - bottom[1], 0.0])  # where the cup's base is vs should be
-        self.over = E.offset(self.arm, self.over, err)
-        self.plan.then(0.25, self._q(self.over, E.CLOSED)).then(0.35, self._q(self.over, E.CLOSED))
-        self.stage += 1
+        return sleeve[:2] - bottom[:2]
 
-    def _plan_place(self) -> None:
+    def _plan_put_down(self, priv: dict) -> None:
         down = E.line(self.arm, self.over, [0, 0, -self.carry_dz + 0.004], 8)
         for q in down:
             self.plan.then(0.14, self._q(q, E.CLOSED))
         retreat = E.offset(self.arm, down[-1], [0, 0, 0.06])
         self.plan.then(0.3, self._q(down[-1], E.OPEN)).then(0.5, self._q(retreat, E.OPEN))
-        self.stage = 4
-
-    def _q(self, q6: np.ndarray, gripper: float) -> np.ndarray:
-        return E.with_arm(E.ready_q14(), self.arm, q6, gripper)

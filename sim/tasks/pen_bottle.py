@@ -117,28 +117,13 @@ class PenBottle(TaskEnv):
         return PenBottleExpert()
 
 
-class PenBottleExpert(E.Expert):
+class PenBottleExpert(E.CarryExpert):
     """Grasp the pen near its top, lift it out, carry it over the target, line its lower end up
-    with the opening (closed loop on the pen's measured pose), lower it in, let go."""
+    with the opening (closed loop on the pen's measured pose, twice), lower it in, let go."""
 
     task = "pen_bottle"
     GRASP_BELOW_TOP = 0.025  # grasp point below the pen's top: the fingertips stay above the rim
     CLEARANCE = 0.015  # pen's lower end above the rim while carrying [m]
-
-    def reset(self) -> None:
-        super().reset()
-        self.stage = 0
-
-    def update(self, priv: dict) -> None:
-        if self.plan is None:
-            self._plan_carry(priv)
-        elif self.stage in (1, 2) and priv["time"] >= self.plan.end:
-            self._correct(priv)
-        elif self.stage == 3 and priv["time"] >= self.plan.end:
-            self._plan_insert(priv)
-
-    def _q(self, q6: np.ndarray, gripper: float) -> np.ndarray:
-        return E.with_arm(E.ready_q14(), self.arm, q6, gripper)
 
     def _plan_carry(self, priv: dict) -> None:
         top, bottom = np.array(priv["pen_top"]), np.array(priv["pen_bottom"])
@@ -164,15 +149,13 @@ class PenBottleExpert(E.Expert):
         for q in lifted:
             plan.then(0.25, self._q(q, E.CLOSED))
         plan.then(1.0, self._q(self.over, E.CLOSED)).then(0.4, self._q(self.over, E.CLOSED))
-        self.plan, self.stage = plan, 1
+        self.plan = plan
 
-    def _correct(self, priv: dict) -> None:
+    def _placement_error(self, priv: dict) -> np.ndarray:
         bottom, dst = np.array(priv["pen_bottom"]), np.array(priv["target"])
-        self.over = E.offset(self.arm, self.over, [dst[0] - bottom[0], dst[1] - bottom[1], 0.0])
-        self.plan.then(0.25, self._q(self.over, E.CLOSED)).then(0.35, self._q(self.over, E.CLOSED))
-        self.stage += 1
+        return dst[:2] - bottom[:2]
 
-    def _plan_insert(self, priv: dict) -> None:
+    def _plan_put_down(self, priv: dict) -> None:
         bottom = np.array(priv["pen_bottom"])
         depth = bottom[2] - (BOTTLE_FLOOR + 0.012)  # lower until the pen nearly touches the floor
         down = E.line(self.arm, self.over, [0, 0, -depth], 6)
@@ -180,4 +163,3 @@ class PenBottleExpert(E.Expert):
             self.plan.then(0.15, self._q(q, E.CLOSED))
         retreat = E.offset(self.arm, down[-1], [0, 0, 0.05])
         self.plan.then(0.3, self._q(down[-1], E.OPEN)).then(0.5, self._q(retreat, E.OPEN))
-        self.stage = 4
