@@ -26,18 +26,19 @@ HOME = np.tile(np.append(P.HOME_QPOS, 0.03), 2).astype(np.float32)  # (14,)
 
 def router_config(port: int) -> zenoh.Config:
     """A router session listening on loopback only (what the supervisor hosts)."""
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"router"')
-    cfg.insert_json5("listen/endpoints", f'["tcp/127.0.0.1:{port}"]')
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("scouting/gossip/enabled", "false")
-    return cfg
+    return _loopback_config("router", "listen", port)
 
 
 def client_config(port: int) -> zenoh.Config:
+    """A client session of the router on loopback ``port``."""
+    return _loopback_config("client", "connect", port)
+
+
+def _loopback_config(mode: str, side: str, port: int) -> zenoh.Config:
+    # not nodes.node.zenoh_config: zenoh.json5 turns shared memory on, which these sessions leave off
     cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"client"')
-    cfg.insert_json5("connect/endpoints", f'["tcp/127.0.0.1:{port}"]')
+    cfg.insert_json5("mode", f'"{mode}"')
+    cfg.insert_json5(f"{side}/endpoints", f'["tcp/127.0.0.1:{port}"]')
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
     return cfg
