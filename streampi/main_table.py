@@ -39,6 +39,9 @@ ROWS = (
         "the row above, then 120 more episodes driven by its T=5 model, 1500 steps per T; T=3 not run"),
     Row("rolling ball, then three DAgger rounds", "rolling_ball", {1: ("dg3_t1", "dg3_t1_s1"), 5: ("dg3_t5", "dg3_t5_s1")},
         "the row above, one more round; seed 1's T=5 run with one frame scores 60 %: not a memory effect (see its page)"),
+    Row("rolling ball, then the decision-frame stage", "rolling_ball", {1: ("dec_t1",), 5: ("dec_t5",)},
+        "the row above, then the shell game's decision-frame stage (frames 6-24 oversampled, flow time near pure noise), "
+        "1500 steps per T; seed 0 only; T=5 run with one frame: 34 %"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; one training seed; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes"),
     Row("pen into bottle", "pen_bottle", {1: ("pb_b_t1",), 3: ("pb_b_t3",), 5: ("pb_b_t5",)},
