@@ -245,7 +245,6 @@ class Expert:
         return self.plan.sample(times).astype(np.float32)
 
 
-
 class CarryExpert(Expert):
     """One arm carries a held object over its target, corrects what is left of the offset twice (the
     arm's tracking error under joint friction is a few mm, more than the play these tasks allow),
