@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Collects one task's evaluations of scripts/exp_main_table.sh (both training seeds, POOL=2 cells, the
 # ablation variants and the DAgger rounds where run) into docs/results/<task>.{md,json,png}; the text above the table is
-# $RUNS/notes_<tag>.md. Cells that were not evaluated are left out.
-# Usage: scripts/report_main_table.sh TASK [run_dir]
+# $RUNS/notes_<tag>.md. Cells that were not evaluated are left out, unless KEEP=1: then the cells and training
+# entries of the committed docs/results/<task>.json that are not found again stay (a lost run directory's numbers).
+# Usage: [KEEP=1] scripts/report_main_table.sh TASK [run_dir]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TASK=$1
@@ -33,4 +34,4 @@ for sfx in "" _s1; do
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name "$TASK" --eval $EVALS --train-log $LOGS \
-    --notes-file "$RUNS/notes_$TAG.md"
+    --notes-file "$RUNS/notes_$TAG.md" ${KEEP:+--keep "docs/results/$TASK.json"}

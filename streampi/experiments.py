@@ -141,7 +141,31 @@ def outcome_text(result: dict) -> tuple[str, dict]:
     return ("; ".join(parts) or "–"), counts
 
 
-def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR) -> Path:
+def table_rows(table: str) -> tuple[list[str], list[list[str]]]:
+    """A ``format_table`` markdown table read back: (headers, rows of cell strings)."""
+    lines = [ln.strip() for ln in table.splitlines() if ln.strip().startswith("|")]
+    split = [ln[2:-2].split(" | ") for ln in lines]
+    return split[0], split[2:]  # line 2 is the |---| rule
+
+
+def kept_results(path: Path, labels: set[str], logs: set[str]) -> tuple[list[dict], list[list[str]], list[dict]]:
+    """From a committed results file: its cells not among ``labels`` (not evaluated again) with their table
+    rows, and its training entries whose log is not among ``logs``. A page thus keeps what an earlier run
+    directory measured after that directory is gone; the kept numbers are the committed ones, unchanged."""
+    old = json.loads(path.read_text())
+    _, rows = table_rows(old["table"])
+    row_of = {r[0]: r for r in rows}
+    cells = [c for c in old["cells"] if c["label"] not in labels]
+    missing = [c["label"] for c in cells if c["label"] not in row_of]
+    if missing:
+        raise ValueError(f"{path}: no table row for the kept cells {missing}")
+    return cells, [row_of[c["label"]] for c in cells], [t for t in old["training"] if t["log"] not in logs]
+
+
+def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR,
+           keep: Path | None = None) -> Path:
+    """One results page from eval JSONs and training logs; ``keep``: a committed results file whose cells
+    and training entries that are not given again stay on the page (see ``kept_results``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -162,6 +186,13 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
                       "seeds": [r["config"]["seed"], r["config"]["seed"] + r["episodes"] - 1], "wall_s": r["wall_s"],
                       **outcome_fields})
     headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "outcome", "policy step"]
+    kept_train: list[dict] = []
+    if keep is not None:
+        kept_cells, kept_rows, kept_train = kept_results(keep, {c["label"] for c in cells}, {str(p) for p in train_logs})
+        old_headers, _ = table_rows(json.loads(keep.read_text())["table"])
+        if kept_cells and old_headers != headers:
+            raise ValueError(f"{keep}: its table has the columns {old_headers}, the new cells {headers}; evaluate its cells again")
+        cells, rows = kept_cells + cells, kept_rows + rows
     table = format_table(headers, rows)
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -183,7 +214,10 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     ax = axes[1]
-    train = []
+    train = kept_train
+    for t in kept_train:  # their loss curves are gone with their logs; the held-out points are in the entry
+        if t["val_loss"]:
+            ax.plot(*zip(*t["val_loss"]), "o--", label=f"{Path(t['log']).parent.name} (T={t['config'].get('frames', '?')}) held-out")
     for p in train_logs:
         recs = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
         cfg = json.loads((p.parent / "final" / "config.json").read_text())["extra"]["train"] if (p.parent / "final").exists() else {}
@@ -385,6 +419,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--notes", default="")
     r.add_argument("--notes-file", type=Path, default=None)
     r.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    r.add_argument("--keep", type=Path, default=None,
+                   help="a committed results JSON: its cells and training entries not given again stay on the page")
     p = sub.add_parser("decision-loss", help="shell game: loss right after the release, on held-out episodes")
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--dataset", required=True)
@@ -435,7 +471,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(decision_loss(args.checkpoint, args.dataset, args.frames, list(range(n - args.last_episodes, n)))))
         return 0
     notes = args.notes_file.read_text() if args.notes_file else args.notes
-    print(report(args.name, args.eval, args.train_log, notes, args.out_dir))
+    print(report(args.name, args.eval, args.train_log, notes, args.out_dir, keep=args.keep))
     return 0
 
 

@@ -77,3 +77,26 @@ def test_roll_lengths_match_what_the_episode_stores():
     env.reset()
     assert roll_lengths([7]) == [env.outcome()["roll_cm"]] and 3 < env.outcome()["roll_cm"] < 35
     env.close()
+
+
+def test_report_keeps_committed_cells_whose_run_directory_is_gone(tmp_path):
+    ck0, log0 = _checkpoint(tmp_path, "b_t5", 5)
+    out = tmp_path / "results"
+    report("page", [_eval(tmp_path, ck0, 5, 5, False, [True, True, False, False], "s0")], [log0], out_dir=out)
+    committed = tmp_path / "committed.json"
+    committed.write_text(out.joinpath("page.json").read_text())
+    (tmp_path / "b_t5").rename(tmp_path / "gone")  # seed 0's run directory is lost; seed 1 is evaluated now
+
+    ck1, log1 = _checkpoint(tmp_path, "b_t5_s1", 5)
+    report("page", [_eval(tmp_path, ck1, 5, 5, False, [True, False, False, False], "s1")], [log1], out_dir=out, keep=committed)
+    doc = json.loads(out.joinpath("page.json").read_text())
+    assert [c["label"].split(":")[0] for c in doc["cells"]] == ["b_t5", "b_t5_s1"]
+    assert [c["successes"] for c in doc["cells"]] == [2, 1]  # the kept cell's numbers are the committed ones
+    assert [t["log"] for t in doc["training"]] == [str(log0), str(log1)]
+    text = out.joinpath("page.md").read_text()
+    assert "| b_t5: train T=5, 600 steps → eval T=5 sliding δ=5 | 2/4 | 50.0 % |" in text
+    assert "| b_t5_s1: train T=5, 600 steps → eval T=5 sliding δ=5 | 1/4 | 25.0 % |" in text
+
+    # a cell evaluated again replaces the committed one instead of appearing twice
+    report("page", [_eval(tmp_path, ck1, 5, 5, False, [True, True, True, False], "s1b")], [log1], out_dir=out, keep=committed)
+    assert [c["successes"] for c in json.loads(out.joinpath("page.json").read_text())["cells"]] == [2, 3]
