@@ -148,14 +148,17 @@ def table_rows(table: str) -> tuple[list[str], list[list[str]]]:
     return split[0], split[2:]  # line 2 is the |---| rule
 
 
-def kept_results(path: Path, labels: set[str], logs: set[str]) -> tuple[list[dict], list[list[str]], list[dict]]:
+def kept_results(path: Path, labels: set[str], logs: set[str], headers: list[str]) -> tuple[list[dict], list[list[str]], list[dict]]:
     """From a committed results file: its cells not among ``labels`` (not evaluated again) with their table
     rows, and its training entries whose log is not among ``logs``. A page thus keeps what an earlier run
-    directory measured after that directory is gone; the kept numbers are the committed ones, unchanged."""
+    directory measured after that directory is gone; the kept numbers are the committed ones, unchanged.
+    The kept rows must have the new table's ``headers``."""
     old = json.loads(path.read_text())
-    _, rows = table_rows(old["table"])
+    old_headers, rows = table_rows(old["table"])
     row_of = {r[0]: r for r in rows}
     cells = [c for c in old["cells"] if c["label"] not in labels]
+    if cells and old_headers != headers:
+        raise ValueError(f"{path}: its table has the columns {old_headers}, the new cells {headers}; evaluate its cells again")
     missing = [c["label"] for c in cells if c["label"] not in row_of]
     if missing:
         raise ValueError(f"{path}: no table row for the kept cells {missing}")
@@ -188,10 +191,7 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "outcome", "policy step"]
     kept_train: list[dict] = []
     if keep is not None:
-        kept_cells, kept_rows, kept_train = kept_results(keep, {c["label"] for c in cells}, {str(p) for p in train_logs})
-        old_headers, _ = table_rows(json.loads(keep.read_text())["table"])
-        if kept_cells and old_headers != headers:
-            raise ValueError(f"{keep}: its table has the columns {old_headers}, the new cells {headers}; evaluate its cells again")
+        kept_cells, kept_rows, kept_train = kept_results(keep, {c["label"] for c in cells}, {str(p) for p in train_logs}, headers)
         cells, rows = kept_cells + cells, kept_rows + rows
     table = format_table(headers, rows)
 
