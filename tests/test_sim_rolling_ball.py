@@ -83,3 +83,37 @@ def test_a_catch_after_the_end_line_does_not_count(env):
         env.advance(target)
     assert not env.success()
     assert env.outcome()["closest_cm"] > R.CATCH_RADIUS * 100
+
+
+def _orange_pixels(image: np.ndarray) -> int:
+    image = image.astype(int)
+    return int(((image[..., 0] - image[..., 2]) > 120).sum())  # the table is brown, the arms grey
+
+
+def test_hide_after_takes_the_ball_out_of_every_camera_and_changes_nothing_else():
+    """``hide_after=0.5``: frames up to 0.5 s show the ball, later ones show none (in no camera), while the
+    ball rolls, the expert acts and the episode ends exactly as without the option."""
+    seen, hidden = sim.make("rolling_ball", seed=0, image_size=64), sim.make("rolling_ball", seed=0, image_size=64, hide_after="0.5")
+    try:
+        with pytest.raises(ValueError, match="hide_after"):
+            sim.make("rolling_ball", hide_after="-1")
+        obs_s, obs_h = seen.reset(seed=4), hidden.reset(seed=4)
+        experts = seen.expert(), hidden.expert()
+        for step in range(seen.max_steps):
+            for cam in obs_s.images:
+                visible = _orange_pixels(obs_h.images[cam])
+                if step <= 15:  # frame 15 is at 0.5 s
+                    np.testing.assert_array_equal(obs_h.images[cam], obs_s.images[cam], err_msg=f"{cam} at frame {step}")
+                else:
+                    assert visible == 0, f"{cam} shows the ball at frame {step}"
+            assert _orange_pixels(obs_s.images["front"]) >= 4  # the ball is in the front view all along
+            np.testing.assert_array_equal(obs_h.state, obs_s.state)
+            assert hidden.task_state() == seen.task_state()
+            obs_s = seen.step(experts[0].act(seen.privileged(), 1)[0])
+            obs_h = hidden.step(experts[1].act(hidden.privileged(), 1)[0])
+        assert hidden.success() == seen.success() and hidden.outcome() == seen.outcome()
+        hidden.reset(seed=4)
+        assert not hidden.hidden and hidden.sim.model.geom_group[hidden._seen_geom] == 0  # the next episode shows it again
+    finally:
+        seen.close()
+        hidden.close()
