@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # One task's main table: single-frame baseline (T=1) vs StreamPI (T=3, T=5), same data, same steps.
 # Used for the rolling ball (sim/tasks/rolling_ball.py: a ball rolls at the arms at a random speed and
-# heading; one frame shows where it is, not where it goes) and the precision tasks cup_sleeve and pen_bottle.
+# heading; one frame shows where it is, not where it goes), rolling_ball_hidden (the same with the ball out
+# of the cameras' sight from 0.4 s on) and the precision tasks cup_sleeve and pen_bottle; TASK's simulator
+# task, options, prompt and run names are in scripts/main_table_tasks.sh.
 #  0) 240 expert episodes (recording seeds from 10000*SEED; episodes whose perturbed expert failed are
 #     dropped and replaced), lossless x264, DART-style joint noise $PERTURB rad (default 0.02), at 30 fps;
 #  A) a single-frame model (T=1) from scratch, $STEPS_A steps, shared by every T (the paper fine-tunes
@@ -32,7 +34,7 @@ TASK=$1
 RUNS=${2:-/work/runs7}
 SEED=${3:-0}
 shift $(( $# > 3 ? 3 : $# )) || true
-. "$(dirname "$0")/main_table_tasks.sh"  # PROMPT, TAG, PRE
+. "$(dirname "$0")/main_table_tasks.sh"  # SIM_TASK, TASK_OPTS, PROMPT, TAG, PRE
 TS=${*:-1 3 5}
 [ "$TS" = none ] && TS=""
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
@@ -49,7 +51,7 @@ DS=$RUNS/${TAG}_ds$SFX
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
-grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.cli record --task "$TASK" --episodes 240 \
+grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes 240 \
     --out "$DS" --workers 2 --seed $((10000 * SEED)) --codec libx264 --crf 0 --perturb-std "${PERTURB:-0.02}" --perturb-gripper-std 0.002 \
     --instruction "$PROMPT" --resume > "$RUNS/${PRE}record$SFX.log" 2>&1 \
     || grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log"  # finished short of 240 (perturbed experts failed): go on with it
@@ -57,7 +59,7 @@ grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.c
 A=$RUNS/${PRE}a_t1$SFX
 [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A" \
     --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume --out "$A" > "$A.log" 2>&1
-EVAL="--task $TASK --workers 2 --no-progress --interval 5"
+EVAL="--task $SIM_TASK $TASK_OPTS --workers 2 --no-progress --interval 5"
 # check NAME RUN: the single-frame RUN on the selection seeds into $RUNS/eval/sel_<prefix>NAME<seed> (skipped when done)
 check() {
   [ -f "$RUNS/eval/sel_$PRE$1$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$2/final" --frames 1 $EVAL \
@@ -124,7 +126,7 @@ for K in $(seq 1 "${DAGGER:-0}"); do
   if [ ! -f "$DSK/.done" ]; then
     [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
     n=$(( $($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$PREV_DS/meta/info.json") + ${DAGGER_EPS:-120} ))
-    $PY -m streampi.cli record --task "$TASK" --episodes "$n" --out "$DSK" --workers 2 --resume \
+    $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes "$n" --out "$DSK" --workers 2 --resume \
         --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
         --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
   fi
