@@ -148,21 +148,26 @@ def table_rows(table: str) -> tuple[list[str], list[list[str]]]:
     return split[0], split[2:]  # line 2 is the |---| rule
 
 
-def kept_results(path: Path, labels: set[str], logs: set[str], headers: list[str]) -> tuple[list[dict], list[list[str]], list[dict]]:
-    """From a committed results file: its cells not among ``labels`` (not evaluated again) with their table
-    rows, and its training entries whose log is not among ``logs``. A page thus keeps what an earlier run
-    directory measured after that directory is gone; the kept numbers are the committed ones, unchanged.
-    The kept rows must have the new table's ``headers``."""
+def cell_key(cell: dict) -> tuple[str, int, int]:
+    """What makes a results cell itself: its label and its evaluation seeds (a label repeats when a cell gets
+    more episodes on later seeds)."""
+    return cell["label"], *cell["seeds"]
+
+
+def kept_results(path: Path, given: set[tuple[str, int, int]], logs: set[str], headers: list[str]) -> tuple[list[dict], list[list[str]], list[dict]]:
+    """From a committed results file: its cells whose ``cell_key`` is not among ``given`` (not evaluated
+    again) with their table rows, and its training entries whose log is not among ``logs``. A page thus keeps
+    what an earlier run directory measured after that directory is gone; the kept numbers are the committed
+    ones, unchanged. The kept rows must have the new table's ``headers``."""
     old = json.loads(path.read_text())
     old_headers, rows = table_rows(old["table"])
-    row_of = {r[0]: r for r in rows}
-    cells = [c for c in old["cells"] if c["label"] not in labels]
-    if cells and old_headers != headers:
+    # row i is cell i (``report`` writes both in one order); a label may repeat (more episodes of a cell)
+    if len(rows) != len(old["cells"]) or any(r[0] != c["label"] for r, c in zip(rows, old["cells"])):
+        raise ValueError(f"{path}: its table rows do not match its cells one for one")
+    kept = [(c, r) for c, r in zip(old["cells"], rows) if cell_key(c) not in given]
+    if kept and old_headers != headers:
         raise ValueError(f"{path}: its table has the columns {old_headers}, the new cells {headers}; evaluate its cells again")
-    missing = [c["label"] for c in cells if c["label"] not in row_of]
-    if missing:
-        raise ValueError(f"{path}: no table row for the kept cells {missing}")
-    return cells, [row_of[c["label"]] for c in cells], [t for t in old["training"] if t["log"] not in logs]
+    return [c for c, _ in kept], [r for _, r in kept], [t for t in old["training"] if t["log"] not in logs]
 
 
 def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR,
@@ -191,7 +196,7 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "outcome", "policy step"]
     kept_train: list[dict] = []
     if keep is not None:
-        kept_cells, kept_rows, kept_train = kept_results(keep, {c["label"] for c in cells}, {str(p) for p in train_logs}, headers)
+        kept_cells, kept_rows, kept_train = kept_results(keep, {cell_key(c) for c in cells}, {str(p) for p in train_logs}, headers)
         cells, rows = kept_cells + cells, kept_rows + rows
     table = format_table(headers, rows)
 
@@ -206,8 +211,9 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     ax.bar(range(len(cells)), rates, yerr=err, capsize=4, color="#4a78c2")
     if any(touch_split(r) for r in results):
         ax.axhline(100 / 3, color="grey", ls="--", lw=1, label="shell game: chance (1/3)")
-    # "<run>: train T=.., N steps → eval T=.. <cache>" as "<run>\neval T=.. <cache>", slanted so neighbours never overlap
-    ticks = [f"{c['label'].split(':')[0]}\n{c['label'].split(' → ')[-1]}" for c in cells]
+    # "<run>: train T=.., N steps → eval T=.. <cache>" as "<run>\neval T=.. <cache>, <n> ep" (a label repeats when
+    # a cell gets more episodes on later seeds), slanted so neighbours never overlap
+    ticks = [f"{c['label'].split(':')[0]}\n{c['label'].split(' → ')[-1]}, {c['episodes']} ep" for c in cells]
     ax.set_xticks(range(len(cells)), ticks, fontsize=7, rotation=30, ha="right")
     ax.set_ylabel("success rate [%] (95 % Wilson)")
     ax.set_ylim(0, 100)

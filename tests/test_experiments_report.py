@@ -18,10 +18,10 @@ def _checkpoint(tmp_path, name: str, frames: int, views: int = 1):
     return ck, log
 
 
-def _eval(tmp_path, ck, frames: int, interval: int, jitter: bool, answers_right: list[bool], tag: str):
+def _eval(tmp_path, ck, frames: int, interval: int, jitter: bool, answers_right: list[bool], tag: str, seed: int = 100000):
     n, k = len(answers_right), sum(answers_right)
     detail = [{"answer": 0, "touched": [ok, not ok, False]} for ok in answers_right]
-    r = {"config": {"checkpoint": str(ck), "frames": frames, "cache": "sliding", "interval": interval, "jitter": jitter, "seed": 100000},
+    r = {"config": {"checkpoint": str(ck), "frames": frames, "cache": "sliding", "interval": interval, "jitter": jitter, "seed": seed},
          "successes": k, "episodes": n, "success_rate": k / n, "wilson95": [max(0.0, k / n - 0.2), min(1.0, k / n + 0.2)],
          "by_swaps": {"0": {"rate": k / n, "episodes": n}}, "mean_policy_step_s": 0.015, "wall_s": 3.0,
          "command": f"streampi eval --checkpoint {ck} --interval {interval}", "episodes_detail": detail}
@@ -82,7 +82,9 @@ def test_roll_lengths_match_what_the_episode_stores():
 def test_report_keeps_committed_cells_whose_run_directory_is_gone(tmp_path):
     ck0, log0 = _checkpoint(tmp_path, "b_t5", 5)
     out = tmp_path / "results"
-    report("page", [_eval(tmp_path, ck0, 5, 5, False, [True, True, False, False], "s0")], [log0], out_dir=out)
+    # the cell, then more episodes of it on later seeds: two cells of one label
+    report("page", [_eval(tmp_path, ck0, 5, 5, False, [True, True, False, False], "s0"),
+                    _eval(tmp_path, ck0, 5, 5, False, [False] * 7 + [True], "s0_more", seed=100004)], [log0], out_dir=out)
     committed = tmp_path / "committed.json"
     committed.write_text(out.joinpath("page.json").read_text())
     (tmp_path / "b_t5").rename(tmp_path / "gone")  # seed 0's run directory is lost; seed 1 is evaluated now
@@ -90,13 +92,14 @@ def test_report_keeps_committed_cells_whose_run_directory_is_gone(tmp_path):
     ck1, log1 = _checkpoint(tmp_path, "b_t5_s1", 5)
     report("page", [_eval(tmp_path, ck1, 5, 5, False, [True, False, False, False], "s1")], [log1], out_dir=out, keep=committed)
     doc = json.loads(out.joinpath("page.json").read_text())
-    assert [c["label"].split(":")[0] for c in doc["cells"]] == ["b_t5", "b_t5_s1"]
-    assert [c["successes"] for c in doc["cells"]] == [2, 1]  # the kept cell's numbers are the committed ones
+    assert [c["label"].split(":")[0] for c in doc["cells"]] == ["b_t5", "b_t5", "b_t5_s1"]
+    assert [c["successes"] for c in doc["cells"]] == [2, 1, 1]  # the kept cells' numbers are the committed ones
     assert [t["log"] for t in doc["training"]] == [str(log0), str(log1)]
     text = out.joinpath("page.md").read_text()
     assert "| b_t5: train T=5, 600 steps → eval T=5 sliding δ=5 | 2/4 | 50.0 % |" in text
+    assert "| b_t5: train T=5, 600 steps → eval T=5 sliding δ=5 | 1/8 | 12.5 % |" in text  # each kept cell keeps its own row
     assert "| b_t5_s1: train T=5, 600 steps → eval T=5 sliding δ=5 | 1/4 | 25.0 % |" in text
 
-    # a cell evaluated again replaces the committed one instead of appearing twice
+    # a cell evaluated again on the same seeds replaces the committed one instead of appearing twice
     report("page", [_eval(tmp_path, ck1, 5, 5, False, [True, True, True, False], "s1b")], [log1], out_dir=out, keep=committed)
-    assert [c["successes"] for c in json.loads(out.joinpath("page.json").read_text())["cells"]] == [2, 3]
+    assert [c["successes"] for c in json.loads(out.joinpath("page.json").read_text())["cells"]] == [2, 1, 3]
