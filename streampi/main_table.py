@@ -43,8 +43,8 @@ ROWS = (
         "the row above, then the shell game's decision-frame stage (frames 6-24 oversampled, flow time near pure noise), "
         "1500 steps per T; seed 0 only; T=5 run with one frame: 34 %"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
-        "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran once "
-        "(T=1 0 %, T=3 5 %, T=5 10 %), its files were lost before they were committed (see its page)"),
+        "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
+        "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
     Row("pen into bottle", "pen_bottle", {1: ("pb_b_t1", "pb_b_t1_s1"), 3: ("pb_b_t3", "pb_b_t3_s1"), 5: ("pb_b_t5", "pb_b_t5_s1")},
         "front camera, δ=5; from single-frame models that moved the pen in 1 (seed 0) and 0 (seed 1) of 30 selection "
         "episodes; seed 1 ran on an AMD CPU, the rest on an Intel one"),
