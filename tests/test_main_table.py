@@ -4,11 +4,12 @@ import json
 from streampi.main_table import Row, build, find_cell, markdown
 
 
-def _cell(label, k, n=100):
-    return {"label": label, "successes": k, "episodes": n, "wilson95": [0.0, 1.0]}
+def _cell(label, k, n=100, seed=100000):
+    return {"label": label, "successes": k, "episodes": n, "wilson95": [0.0, 1.0], "seeds": [seed, seed + n - 1]}
 
 
 CELLS = [_cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5, lift 2 cm", 99),  # lifted: not the plain cell
+         _cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5", 95, n=200, seed=100100),  # more episodes, later seeds
          _cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5", 30),
          _cell("b_t5: train T=5, 1500 steps → eval T=1 tumbling δ=5", 98),  # cross-stream: not T=5's cell
          _cell("b_t5: train T=5, 1500 steps → eval T=5 tumbling δ=5", 97),  # tumbling: T=5's cell is the sliding one
