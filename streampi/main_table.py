@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from streampi.bench.report import RESULTS_DIR, format_table
+from streampi.evaluate import EVAL_SEED0
 
 
 @dataclass(frozen=True)
@@ -51,16 +52,13 @@ ROWS = (
 )
 
 
-EVAL_SEED = 100000  # every table cell starts at this evaluation seed (a page's "more episodes" cells come after)
-
-
 def find_cell(cells: list[dict], run: str, frames: int) -> dict | None:
     """The cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift), sliding unless T=1."""
     for c in cells:
         label = c["label"]
         if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label or "δ~U" in label:
             continue
-        if c["seeds"][0] != EVAL_SEED:
+        if c["seeds"][0] != EVAL_SEED0:  # a page's "more episodes" cells start later
             continue
         if frames == 1 or "sliding" in label:
             return c

@@ -58,8 +58,7 @@ def test_the_ball_keeps_rolling_and_the_heading_is_spread(env):
         m, d = env.sim.model, env.sim.data
         assert np.linalg.norm(d.xpos[m.body("ball_seen").id] - d.xpos[m.body("ball").id]) < 1e-3  # drawn where it is
     assert np.ptp(cross_y) > 0.25
-    front = env.observation().images["front"].astype(int)
-    assert ((front[..., 0] - front[..., 2]) > 120).sum() >= 4  # the orange ball is drawn (the table is brown)
+    assert _orange_pixels(env.observation().images["front"]) >= 4  # the orange ball is drawn
 
 
 def test_a_catch_after_the_end_line_does_not_count(env):
