@@ -76,19 +76,47 @@ def bottle_split(result: dict) -> dict | None:
 
 
 STRAIGHT_CM = 4.0  # rolling ball: a ball that drifts less than this sideways is caught by going straight ahead
+UNSEEN_CM = 5.0  # hidden rolling ball: going to where it vanished misses by more than the catch radius
+
+
+def unseen_drifts(seeds: list[int], hide_after: str) -> list[float]:
+    """Hidden rolling ball: each seed's sideways drift after the ball vanishes [cm], from the simulator
+    (episodes are deterministic per seed); for results recorded before the evaluation stored it."""
+    import sim
+
+    env = sim.make("rolling_ball", seed=seeds[0], image_size=16, hide_after=hide_after)
+    try:
+        out = []
+        for s in seeds:
+            env.reset(seed=s)
+            out.append(env.unseen_drift_cm())
+        return out
+    finally:
+        env.close()
+
+
+def _successes(flags: list[bool]) -> list[int]:
+    return [sum(flags), len(flags)]
 
 
 def ball_split(result: dict) -> dict | None:
     """Rolling ball: episodes in which an arm touched the ball, the median closest approach of a grasp site
     to it in time, and success on near-straight rolls (sideways drift < STRAIGHT_CM: a policy that ignores
-    the heading still meets them) vs angled ones (where the heading decides); None for other tasks."""
+    the heading still meets them) vs angled ones (where the heading decides); with the ball hidden
+    (``hide_after``), also success where it drifts more than UNSEEN_CM after it vanishes (only the frames in
+    which it was seen can tell where it goes) vs less; None for other tasks."""
     eps = result.get("episodes_detail") or []
     if not eps or "drift_cm" not in eps[0]:
         return None
-    straight = [e["success"] for e in eps if e["drift_cm"] < STRAIGHT_CM]
-    angled = [e["success"] for e in eps if e["drift_cm"] >= STRAIGHT_CM]
-    return {"touched": sum(e["touched_ball"] for e in eps), "median_closest_cm": upper_median(e["closest_cm"] for e in eps),
-            "straight": [sum(straight), len(straight)], "angled": [sum(angled), len(angled)]}
+    out = {"touched": sum(e["touched_ball"] for e in eps), "median_closest_cm": upper_median(e["closest_cm"] for e in eps),
+           "straight": _successes([e["success"] for e in eps if e["drift_cm"] < STRAIGHT_CM]),
+           "angled": _successes([e["success"] for e in eps if e["drift_cm"] >= STRAIGHT_CM])}
+    hide_after = (result.get("config") or {}).get("options", {}).get("hide_after")
+    if hide_after is not None:
+        unseen = [e["unseen_drift_cm"] for e in eps] if "unseen_drift_cm" in eps[0] else unseen_drifts([e["seed"] for e in eps], hide_after)
+        out["unseen_far"] = _successes([e["success"] for e, u in zip(eps, unseen) if u > UNSEEN_CM])
+        out["unseen_near"] = _successes([e["success"] for e, u in zip(eps, unseen) if u <= UNSEEN_CM])
+    return out
 
 
 # what streampi.evaluate stores for every episode besides the task's outcome() (and its pattern, a label like the others)
@@ -127,8 +155,12 @@ def outcome_text(result: dict) -> tuple[str, dict]:
     ball = ball_split(result)
     if ball:
         (ks, ns), (ka, na) = ball["straight"], ball["angled"]
-        return (f"touched {ball['touched']}/{result['episodes']}; closest {ball['median_closest_cm']} cm (median); "
-                f"success on drifts < {STRAIGHT_CM:.0f} cm {ks}/{ns}, larger {ka}/{na}"), ball
+        text = (f"touched {ball['touched']}/{result['episodes']}; closest {ball['median_closest_cm']} cm (median); "
+                f"success on drifts < {STRAIGHT_CM:.0f} cm {ks}/{ns}, larger {ka}/{na}")
+        if "unseen_far" in ball:
+            (kf, nf), (kn, nn) = ball["unseen_far"], ball["unseen_near"]
+            text += f"; after it vanished > {UNSEEN_CM:.0f} cm {kf}/{nf}, less {kn}/{nn}"
+        return text, ball
     counts = outcome_counts(result)
     parts = []
     for k, v in counts.items():

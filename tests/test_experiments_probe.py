@@ -93,6 +93,37 @@ def test_ball_split_separates_straight_from_angled_rolls():
     assert ball_split({"episodes_detail": [{"success": True}]}) is None
 
 
+def test_ball_split_of_the_hidden_ball_separates_drifts_after_it_vanished():
+    """With ``hide_after``, success also splits on the sideways drift after the ball vanished, read from the
+    episodes or, for results recorded before they stored it, from the simulator (deterministic per seed)."""
+    import sim
+    from streampi.experiments import UNSEEN_CM, ball_split, outcome_text
+
+    base = {"touched_ball": True, "closest_cm": 3.0, "drift_cm": 6.0}
+    eps = [{"seed": 1, "success": True, "unseen_drift_cm": UNSEEN_CM + 0.1, **base},
+           {"seed": 2, "success": False, "unseen_drift_cm": UNSEEN_CM + 3, **base},
+           {"seed": 3, "success": True, "unseen_drift_cm": UNSEEN_CM, **base}]
+    result = {"episodes": 3, "episodes_detail": eps, "config": {"options": {"hide_after": "0.4"}}}
+    split = ball_split(result)
+    assert split["unseen_far"] == [1, 2] and split["unseen_near"] == [1, 1]
+    assert f"after it vanished > {UNSEEN_CM:.0f} cm 1/2, less 1/1" in outcome_text(result)[0]
+    assert "unseen_far" not in ball_split({"episodes_detail": eps, "config": {"options": {}}})
+
+    seeds = [100000, 100001, 100002, 100003]
+    env = sim.make("rolling_ball", seed=seeds[0], image_size=16, hide_after="0.4")
+    try:
+        drifts = []
+        for s in seeds:
+            env.reset(seed=s)
+            drifts.append(env.outcome()["unseen_drift_cm"])
+    finally:
+        env.close()
+    old = [{"seed": s, "success": d > UNSEEN_CM, **base} for s, d in zip(seeds, drifts)]  # no unseen_drift_cm stored
+    split = ball_split({"episodes_detail": old, "config": {"options": {"hide_after": "0.4"}}})
+    far = sum(d > UNSEEN_CM for d in drifts)
+    assert split["unseen_far"] == [far, far] and split["unseen_near"] == [0, len(seeds) - far]
+
+
 def test_outcome_counts_summarise_any_task():
     """Tasks without their own split (pen_bottle, cup_sleeve) get counts of their outcome flags, medians of
     their numbers and success per label."""

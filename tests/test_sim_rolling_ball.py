@@ -91,7 +91,8 @@ def _orange_pixels(image: np.ndarray) -> int:
 
 def test_hide_after_takes_the_ball_out_of_every_camera_and_changes_nothing_else():
     """``hide_after=0.5``: frames up to 0.5 s show the ball, later ones show none (in no camera), while the
-    ball rolls, the expert acts and the episode ends exactly as without the option."""
+    ball rolls, the expert acts and the episode ends exactly as without the option; the outcome adds how far
+    sideways the ball went after its last frame."""
     seen, hidden = sim.make("rolling_ball", seed=0, image_size=64), sim.make("rolling_ball", seed=0, image_size=64, hide_after="0.5")
     try:
         with pytest.raises(ValueError, match="hide_after"):
@@ -101,6 +102,8 @@ def test_hide_after_takes_the_ball_out_of_every_camera_and_changes_nothing_else(
         for step in range(seen.max_steps):
             for cam in obs_s.images:
                 visible = _orange_pixels(obs_h.images[cam])
+                if step == 15:
+                    last_seen_y = seen.task_state()["ball"][1]
                 if step <= 15:  # frame 15 is at 0.5 s
                     np.testing.assert_array_equal(obs_h.images[cam], obs_s.images[cam], err_msg=f"{cam} at frame {step}")
                 else:
@@ -110,7 +113,10 @@ def test_hide_after_takes_the_ball_out_of_every_camera_and_changes_nothing_else(
             assert hidden.task_state() == seen.task_state()
             obs_s = seen.step(experts[0].act(seen.privileged(), 1)[0])
             obs_h = hidden.step(experts[1].act(hidden.privileged(), 1)[0])
-        assert hidden.success() == seen.success() and hidden.outcome() == seen.outcome()
+        outcome = hidden.outcome()
+        unseen = outcome.pop("unseen_drift_cm")
+        assert hidden.success() == seen.success() and outcome == seen.outcome() and "unseen_drift_cm" not in seen.outcome()
+        assert unseen == pytest.approx(abs(100 * seen.cross_pos[1] - 100 * last_seen_y), abs=0.051)
         hidden.reset(seed=4)
         assert not hidden.hidden and hidden.sim.model.geom_group[hidden._seen_geom] == 0  # the next episode shows it again
     finally:

@@ -24,9 +24,9 @@ it rolled on under a screen. With the ball in sight to the end, a policy can cha
 meet it without ever knowing its velocity (a likely reason why the single-frame model does as well as T=5 in
 the main table); hidden before it nears the catch line, the crossing point must come from the frames in
 which it was seen. On seeds 100000-100099 the crossing point lies more than the 5 cm catch radius sideways
-from where the ball was last seen in 63 episodes of 100 when only the first frame shows it, 41 after 0.3 s,
-29 after 0.4 s, 8 after 0.6 s: what stopping the ball where it was last seen would miss. The physics, the
-expert and success are the same either way.
+from where the ball is when it vanishes (``unseen_drift_cm``, in the outcome) in 62 episodes of 100 when it
+vanishes after the first frame (1/30 s), 39 after 0.3 s, 28 after 0.4 s, 8 after 0.6 s: what stopping the ball
+where it was last seen would miss. The physics, the expert and success are the same either way.
 """
 from __future__ import annotations
 
@@ -76,6 +76,7 @@ class RollingBall(TaskEnv):
 
     def __init__(self, seed: int = 0, image_size: int = 96, level: str | None = None, hide_after: float | str | None = None):
         self.hide_after = None if hide_after is None else float(hide_after)  # [s]; a task option arrives as text
+        self.hidden_pos = None  # [m] (x, y) where the ball is when the cameras stop showing it (hide_after)
         if self.hide_after is not None and not self.hide_after >= 0:
             raise ValueError(f"rolling_ball: hide_after must be a time >= 0 in seconds, got {hide_after!r}")
         super().__init__(seed, image_size, level)
@@ -120,6 +121,10 @@ class RollingBall(TaskEnv):
         ahead, t = self.simulate_ahead(lambda data: data.body("ball").xpos[0] <= CATCH_X, max_time=3.0)
         self.cross_pos = ahead.body("ball").xpos.copy()
         self.cross_time = t
+        self.hidden_pos = None
+        if self.hide_after is not None:
+            at_hide, _ = self.simulate_ahead(lambda data: False, max_time=self.hide_after)
+            self.hidden_pos = at_hide.body("ball").xpos[:2].copy()
 
     def _place_seen_ball(self) -> None:
         """The drawn ball goes where the physical one is (from qpos, so both agree after the next forward pass),
@@ -142,13 +147,23 @@ class RollingBall(TaskEnv):
                 "cross_pos": self.cross_pos.tolist(), "cross_time": float(self.cross_time), "launch": self.launch}
 
     def outcome(self) -> dict:
-        return {"touched_ball": self.touched, "closest_cm": round(100 * self.closest, 1),
-                "cross_y_cm": round(100 * float(self.cross_pos[1]), 1), "drift_cm": self.drift_cm()}
+        out = {"touched_ball": self.touched, "closest_cm": round(100 * self.closest, 1),
+               "cross_y_cm": round(100 * float(self.cross_pos[1]), 1), "drift_cm": self.drift_cm()}
+        if self.hidden_pos is not None:
+            out["unseen_drift_cm"] = self.unseen_drift_cm()
+        return out
 
     def drift_cm(self) -> float:
         """How far sideways the ball goes from its start to the catch line [cm]: what its heading adds to
         where it was first seen, i.e. what one frame cannot tell."""
         return round(100 * abs(float(self.cross_pos[1]) - self.launch["start"][1]), 1)
+
+    def unseen_drift_cm(self) -> float | None:
+        """With ``hide_after``: how far sideways the ball goes after the cameras lose it [cm], i.e. by how
+        much going to where it was last seen misses the crossing point; None without the option."""
+        if self.hidden_pos is None:
+            return None
+        return round(100 * abs(float(self.cross_pos[1]) - float(self.hidden_pos[1])), 1)
 
     def expert(self) -> "RollingBallExpert":
         return RollingBallExpert()
