@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,12 +25,13 @@ class Row:
     results: str  # docs/results/<results>.json
     runs: dict[int, tuple[str, ...]]  # T -> the run of training seed 0, 1, ...
     setup: str = ""
+    delta: int = 5  # the policy spacing (history gap) of the table's cells; a page may hold cells at others
     not_run: str = "not run"  # what the table says while the results file is missing
 
 
 ROWS = (
     Row("shell game", "shell_game_run5", {1: ("w7dg_t1", "w7dg_t1_s1"), 3: ("w7dg_t3", "w7dg_t3_s1"), 5: ("w7dg_t5", "w7dg_t5_s1")},
-        "level touch, no shuffle, δ=7, two DAgger rounds; seed 1 repeats only the last two stages"),
+        "level touch, no shuffle, δ=7, two DAgger rounds; seed 1 repeats only the last two stages", delta=7),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
@@ -52,11 +54,14 @@ ROWS = (
 )
 
 
-def find_cell(cells: list[dict], run: str, frames: int) -> dict | None:
-    """The cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift), sliding unless T=1."""
+def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5) -> dict | None:
+    """The cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift), policy every
+    ``delta`` frames, sliding unless T=1."""
     for c in cells:
         label = c["label"]
-        if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label or "δ~U" in label:
+        if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label:
+            continue
+        if not re.search(rf" δ={delta}(?!\d)", label):  # also leaves out test-time jitter (δ~U{{3..7}})
             continue
         if c["seeds"][0] != EVAL_SEED0:  # a page's "more episodes" cells start later
             continue
@@ -76,7 +81,7 @@ def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict
             continue
         cells = json.loads(path.read_text())["cells"]
         for frames, runs in row.runs.items():
-            found = [find_cell(cells, run, frames) for run in runs]
+            found = [find_cell(cells, run, frames, row.delta) for run in runs]
             entry["by_T"][str(frames)] = [None if c is None else {"run": run, "successes": c["successes"], "episodes": c["episodes"],
                                                                   "wilson95": c["wilson95"]}
                                           for run, c in zip(runs, found)]

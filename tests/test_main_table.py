@@ -14,9 +14,11 @@ CELLS = [_cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5, lift 2 cm
          _cell("b_t5: train T=5, 1500 steps → eval T=1 tumbling δ=5", 98),  # cross-stream: not T=5's cell
          _cell("b_t5: train T=5, 1500 steps → eval T=5 tumbling δ=5", 97),  # tumbling: T=5's cell is the sliding one
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ~U{3..7}", 96),  # test-time jitter
+         _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=7", 95),  # another policy spacing than the table's
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5", 50),
-         _cell("b_t1_s1: train T=1, 1500 steps → eval T=1 tumbling δ=7", 20),
-         _cell("b_t5_s1: train T=5, 1500 steps → eval T=5 sliding δ=7", 40)]
+         _cell("b_t1_s1: train T=1, 1500 steps → eval T=1 tumbling δ=5", 20),
+         _cell("b_t5_s1: train T=5, 1500 steps → eval T=5 sliding δ=7", 45),
+         _cell("b_t5_s1: train T=5, 1500 steps → eval T=5 sliding δ=5", 40)]
 
 
 def test_find_cell_takes_the_plain_cell_at_the_trained_T():
@@ -24,15 +26,18 @@ def test_find_cell_takes_the_plain_cell_at_the_trained_T():
     assert find_cell(CELLS, "b_t5", 5)["successes"] == 50
     assert find_cell(CELLS, "b_t1_s1", 1)["successes"] == 20  # at T=1 either cache is the same model
     assert find_cell(CELLS, "b_t3", 3) is None
+    assert find_cell(CELLS, "b_t5", 5, delta=7)["successes"] == 95
 
 
 def test_table_rows_gap_and_missing_task(tmp_path):
     (tmp_path / "task_a.json").write_text(json.dumps({"cells": CELLS}))
     rows = (Row("task a", "task_a", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")}, "front camera"),
+            Row("task a at δ=7", "task_a", {1: ("b_t1_s1",), 5: ("b_t5", "b_t5_s1")}, delta=7),  # no T=1 cell at δ=7
             Row("task b", "task_b", {1: ("x",)}, not_run="not run: too hard"))
     table = build(tmp_path, rows)
-    a, b = table["rows"]
+    a, a7, b = table["rows"]
     assert [c["successes"] for c in a["by_T"]["1"]] == [30, 20] and a["by_T"]["3"] == [None, None]
+    assert [c["successes"] for c in a7["by_T"]["5"]] == [95, 45] and a7["by_T"]["1"] == [None]
     assert b["not_run"] == "not run: too hard"
     md = markdown(table)
     assert "| [task a](task_a.md) | 30 / 20 % | – | 50 / 40 % | +20 pp | 100 | front camera |" in md
