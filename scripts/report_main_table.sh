@@ -13,9 +13,8 @@ EVALS=""
 LOGS=""
 for sfx in "" _s1; do
   for p in "" p2_; do  # 9 tokens per view; POOL=2: 36
-    # *_more: more episodes of a cell, later seeds; dec_*: the rolling ball's decision-frame stage;
-    # *_i7: policy every 7 frames (the widest history gap of training) instead of 5
-    for c in t1 t3 t5 t5x1 t5x3 t5t causal d1 t1_more t5_more dec_t1 dec_t5 dec_t5x1 t1_i7 t5_i7 t5x1_i7; do
+    # *_more: more episodes of a cell, later seeds; dec_*: the rolling ball's decision-frame stage
+    for c in t1 t3 t5 t5x1 t5x3 t5t causal d1 t1_more t5_more dec_t1 dec_t5 dec_t5x1; do
       [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
     done
   done
