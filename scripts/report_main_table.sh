@@ -13,8 +13,9 @@ EVALS=""
 LOGS=""
 for sfx in "" _s1; do
   for p in "" p2_; do  # 9 tokens per view; POOL=2: 36
-    # *_more: more episodes of a cell, later seeds; dec_*: the rolling ball's decision-frame stage
-    for c in t1 t3 t5 t5x1 t5x3 t5t causal d1 t1_more t5_more dec_t1 dec_t5 dec_t5x1; do
+    # *_more: more episodes of a cell, later seeds; dec_*: the rolling ball's decision-frame stage;
+    # t5x10: the T=5 model run with 10 frames
+    for c in t1 t3 t5 t5x1 t5x3 t5x10 t5t causal d1 t1_more t5_more dec_t1 dec_t5 dec_t5x1; do
       [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
     done
   done
