@@ -9,6 +9,7 @@ cd "$(dirname "$0")/.."
 TASK=$1
 RUNS=${2:-/work/runs7}
 . scripts/main_table_tasks.sh  # TAG, PRE
+export MUJOCO_GL=${MUJOCO_GL:-egl}  # cells recorded before an outcome field existed get it from the simulator
 EVALS=""
 LOGS=""
 for sfx in "" _s1; do

@@ -45,20 +45,25 @@ def touch_split(result: dict) -> tuple[int, int] | None:
 LONG_ROLL_CM = 10.0  # about the median roll of the evaluation seeds
 
 
-def roll_lengths(seeds: list[int]) -> list[float]:
-    """Rolling bottle: each seed's roll from launch to rest [cm], from the simulator (episodes are
-    deterministic per seed); for results recorded before the evaluation stored it."""
+def per_seed(task: str, seeds: list[int], measure, **options) -> list:
+    """``measure(env)`` right after resetting ``task`` to each seed: a result's per-episode quantity that the
+    evaluation did not store yet, from the simulator (episodes are deterministic per seed)."""
     import sim
 
-    env = sim.make("rolling_bottle", seed=seeds[0], image_size=16)
+    env = sim.make(task, seed=seeds[0], image_size=16, **options)
     try:
         out = []
         for s in seeds:
             env.reset(seed=s)
-            out.append(env.roll_cm())
+            out.append(measure(env))
         return out
     finally:
         env.close()
+
+
+def roll_lengths(seeds: list[int]) -> list[float]:
+    """Rolling bottle: each seed's roll from launch to rest [cm]."""
+    return per_seed("rolling_bottle", seeds, lambda env: env.roll_cm())
 
 
 def bottle_split(result: dict) -> dict | None:
@@ -80,19 +85,8 @@ UNSEEN_CM = 5.0  # hidden rolling ball: going to where it vanished misses by mor
 
 
 def unseen_drifts(seeds: list[int], hide_after: str) -> list[float]:
-    """Hidden rolling ball: each seed's sideways drift after the ball vanishes [cm], from the simulator
-    (episodes are deterministic per seed); for results recorded before the evaluation stored it."""
-    import sim
-
-    env = sim.make("rolling_ball", seed=seeds[0], image_size=16, hide_after=hide_after)
-    try:
-        out = []
-        for s in seeds:
-            env.reset(seed=s)
-            out.append(env.unseen_drift_cm())
-        return out
-    finally:
-        env.close()
+    """Hidden rolling ball: each seed's sideways drift after the ball vanishes [cm]."""
+    return per_seed("rolling_ball", seeds, lambda env: env.unseen_drift_cm(), hide_after=hide_after)
 
 
 def _successes(flags: list[bool]) -> list[int]:

@@ -45,6 +45,8 @@ ROWS = (
     Row("rolling ball, then the decision-frame stage", "rolling_ball", {1: ("dec_t1",), 5: ("dec_t5",)},
         "the row above, then the shell game's decision-frame stage (frames 6-24 oversampled, flow time near pure noise), "
         "1500 steps per T; seed 0 only; T=5 run with one frame: 34 %"),
+    Row("rolling ball, hidden from 0.4 s on", "rolling_ball_hidden", {1: ("h_b_t1", "h_b_t1_s1"), 3: ("h_b_t3", "h_b_t3_s1"), 5: ("h_b_t5", "h_b_t5_s1")},
+        "the rolling ball's episodes and stages, no camera draws the ball after 0.4 s; ran on an AMD CPU"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
