@@ -63,7 +63,7 @@ def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5) -> dict 
         label = c["label"]
         if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label:
             continue
-        if not re.search(rf" δ={delta}(?!\d)", label):  # also leaves out test-time jitter (δ~U{{3..7}})
+        if not re.search(rf" δ={delta}(?!\d)", label):  # also leaves out test-time jitter (δ~U{3..7})
             continue
         if c["seeds"][0] != EVAL_SEED0:  # a page's "more episodes" cells start later
             continue
