@@ -59,6 +59,7 @@ class EvalConfig:
     max_frames: int | None = None  # default: the task's episode length
     table_lift: float = 0.0  # [m] executor: raise gripper-table knots up to this instead of refusing
     video_dir: str | None = None
+    noise_scale: float = 1.0  # the flow's starting noise is N(0, noise_scale^2): 0 gives one deterministic chunk per input
 
 
 def trained_instruction(checkpoint: str) -> str | None:
@@ -91,7 +92,8 @@ def _worker_init(cfg: EvalConfig) -> None:
 
     torch.set_num_threads(1)
 
-    policy = load_policy(cfg.checkpoint, cfg.instruction, frames=cfg.frames, cache=cfg.cache, mode=cfg.mode)
+    policy = load_policy(cfg.checkpoint, cfg.instruction, frames=cfg.frames, cache=cfg.cache, mode=cfg.mode,
+                         noise_scale=cfg.noise_scale)
     _WORKER.update(cfg=cfg, policy=policy, env=sim.make(cfg.task, seed=cfg.seed, **dict(cfg.options)))
 
 
@@ -171,11 +173,12 @@ def evaluate(cfg: EvalConfig, workers: int = 1, progress: bool = True) -> dict:
 def markdown(result: dict, command: str) -> str:
     c = result["config"]
     lo, hi = result["wilson95"]
+    noise = f", noise scale {c['noise_scale']:g}" if c.get("noise_scale", 1.0) != 1.0 else ""
     lines = [
         f"# eval {c['task']}: {Path(c['checkpoint']).as_posix()}",
         "",
         f"T={c['frames']}, interval={'U{3..7}' if c['jitter'] else c['interval']}, cache={c['cache']}, mode={c['mode']}, "
-        f"executor={c['executor']}{', table lift ' + str(c['table_lift']) + ' m' if c.get('table_lift') else ''}, options={c['options']}, seeds {c['seed']}..{c['seed'] + c['episodes'] - 1}",
+        f"executor={c['executor']}{', table lift ' + str(c['table_lift']) + ' m' if c.get('table_lift') else ''}{noise}, options={c['options']}, seeds {c['seed']}..{c['seed'] + c['episodes'] - 1}",
         "",
         f"**success {result['successes']}/{result['episodes']} = {100 * result['success_rate']:.1f} %** "
         f"(95 % Wilson interval {100 * lo:.1f}–{100 * hi:.1f} %)",
@@ -210,6 +213,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--videos", type=int, default=0)
     ap.add_argument("--out", default=None, help="path prefix for .json/.md (default: <checkpoint>/eval_<task>_T<frames>_<cache>)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--noise-scale", type=float, default=1.0,
+                    help="scale of the flow's starting noise: 1 samples the learned distribution, 0 is deterministic")
     args = ap.parse_args(argv)
     if not Path(args.checkpoint, "config.json").exists():
         print(f"streampi eval: {args.checkpoint} is not a checkpoint directory", file=sys.stderr)
@@ -218,16 +223,18 @@ def main(argv: list[str] | None = None) -> int:
     cfg = EvalConfig(args.checkpoint, args.task, episodes=args.episodes, frames=args.frames, interval=args.interval, cache=args.cache,
                      mode=args.mode, jitter=args.jitter, executor=not args.no_executor, seed=args.seed,
                      options=tuple(sorted(args.option)), instruction=args.instruction, table_lift=args.table_lift,
-                     videos=args.videos, video_dir=str(out) + "_videos" if args.videos else None)
+                     videos=args.videos, video_dir=str(out) + "_videos" if args.videos else None,
+                     noise_scale=args.noise_scale)
     result = evaluate(cfg, args.workers, progress=not args.no_progress)
     command = "streampi eval " + " ".join(argv)
     from streampi.bench.report import machine
 
     result["command"], result["machine"] = command, machine()
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    # the suffixes are appended, not swapped in: a prefix such as "run_ns0.5" keeps its ".5"
+    out.parent.joinpath(out.name + ".json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     md = markdown(result, command)
-    out.with_suffix(".md").write_text(md)
+    out.parent.joinpath(out.name + ".md").write_text(md)
     print(md)
     return 0
 

@@ -74,9 +74,12 @@ class StreamPolicy:
         name: str | None = None,
         tokenizer=None,
         pack_prompt: bool = True,
+        noise_scale: float = 1.0,
     ):
         if frames < 1:
             raise ValueError(f"frames must be >= 1, got {frames}")
+        if not 0.0 <= noise_scale <= 1.0:
+            raise ValueError(f"noise_scale must be in [0, 1], got {noise_scale}")
         for value, allowed, what in ((cache, CACHES, "cache"), (mode, MODES, "mode"), (on_instruction_change, ON_CHANGE, "on_instruction_change")):
             if value not in allowed:
                 raise ValueError(f"{what} must be one of {allowed}, got {value!r}")
@@ -94,6 +97,9 @@ class StreamPolicy:
         self.on_instruction_change = on_instruction_change
         self.cameras = tuple(cameras)
         self.num_steps = num_steps or cfg.num_denoise_steps
+        # The flow starts from N(0, noise_scale^2): 1 samples the learned action distribution, 0 always starts
+        # from its centre (one deterministic chunk per input); in between trades spread for variety.
+        self.noise_scale = float(noise_scale)
         self.name = name or f"StreamPI T={frames} {cache}/{mode}"
         if norm_stats is None:
             norm_stats = {"state": identity_stats(STATE_DIM), "actions": identity_stats(ACTION_DIM)}
@@ -169,8 +175,8 @@ class StreamPolicy:
 
     def _noise(self, noise) -> torch.Tensor:
         H, A = self.config.action_horizon, self.config.action_dim
-        if noise is None:
-            return torch.randn(1, H, A, generator=self._gen, device=self.device)
+        if noise is None:  # an explicit noise argument is used as given, unscaled
+            return self.noise_scale * torch.randn(1, H, A, generator=self._gen, device=self.device)
         n = torch.as_tensor(np.asarray(noise, np.float32) if not isinstance(noise, torch.Tensor) else noise).float()
         if n.shape[-2:] != (H, A) or n.numel() != H * A:
             raise ValueError(f"noise must have shape ({H}, {A}), got {tuple(n.shape)}")

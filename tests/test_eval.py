@@ -66,15 +66,17 @@ def test_record_train_eval_round_trip(tmp_path):
     cfg = json.loads((ckpt / "config.json").read_text())
     assert cfg["extra"]["train"]["tasks"] == ["find the ball"]
 
-    prefix = tmp_path / "eval" / "sg"
+    prefix = tmp_path / "eval" / "sg_ns0.5"  # a dot in the prefix: the files still get the whole name
     rc = eval_main(["--checkpoint", str(ckpt), "--task", "shell_game", "--episodes", "2", "--frames", "3", "--interval", "3",
-                    "--cache", "tumbling", "--option", "level=touch", "--out", str(prefix), "--no-progress", "--videos", "1", "--table-lift", "0.02"])
+                    "--cache", "tumbling", "--option", "level=touch", "--out", str(prefix), "--no-progress", "--videos", "1", "--table-lift", "0.02",
+                    "--noise-scale", "0.5"])
     assert rc == 0
-    result = json.loads(prefix.with_suffix(".json").read_text())
+    result = json.loads((tmp_path / "eval" / "sg_ns0.5.json").read_text())
     assert result["episodes"] == 2 and 0.0 <= result["success_rate"] <= 1.0
     assert result["episodes_detail"][0]["frames"] == 135  # a full shell-game episode (4.5 s)
-    assert (tmp_path / "eval" / "sg_videos" / "episode_100000.mp4").exists()
-    assert "Wilson" in prefix.with_suffix(".md").read_text() and "table lift 0.02 m" in prefix.with_suffix(".md").read_text()
+    assert (tmp_path / "eval" / "sg_ns0.5_videos" / "episode_100000.mp4").exists()
+    assert "Wilson" in (tmp_path / "eval" / "sg_ns0.5.md").read_text() and "table lift 0.02 m" in (tmp_path / "eval" / "sg_ns0.5.md").read_text()
+    assert result["config"]["noise_scale"] == 0.5 and "noise scale 0.5" in (tmp_path / "eval" / "sg_ns0.5.md").read_text()
     assert result["config"]["table_lift"] == 0.02 and all(e["table_lifts"] >= 0 for e in result["episodes_detail"])
 
     # sliding cache + test-time jitter, short episodes

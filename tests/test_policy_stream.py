@@ -238,9 +238,26 @@ def test_cache_status_and_chunk_fields(micro):
 
 def test_invalid_arguments_are_refused(micro):
     _, model = micro
-    for kw in ({"frames": 0}, {"cache": "lru"}, {"mode": "fast"}, {"on_instruction_change": "ignore"}):
+    for kw in ({"frames": 0}, {"cache": "lru"}, {"mode": "fast"}, {"on_instruction_change": "ignore"}, {"noise_scale": -0.1},
+               {"noise_scale": 1.5}):
         with pytest.raises(ValueError):
             StreamPolicy(model, **kw)
+
+
+def test_noise_scale_zero_is_the_chunk_from_zero_noise_and_one_is_the_default(micro):
+    cfg, model = micro
+    obs = ObsStream(cfg.vision.image_size, seed=8)
+    frames = [obs() for _ in range(3)]
+    zero = StreamPolicy(model, frames=2, cache="sliding", noise_scale=0.0, seed=1)
+    explicit = StreamPolicy(model, frames=2, cache="sliding", seed=2)
+    default, one = StreamPolicy(model, frames=2, cache="sliding", seed=3), StreamPolicy(model, frames=2, cache="sliding", noise_scale=1.0, seed=3)
+    half = StreamPolicy(model, frames=2, cache="sliding", noise_scale=0.5, seed=3)
+    for o in frames:
+        a = zero.step(o).actions
+        assert np.abs(a - explicit.step(o, np.zeros((cfg.action_horizon, cfg.action_dim), np.float32)).actions).max() < 1e-5
+        d, h = default.step(o).actions, half.step(o).actions
+        assert np.array_equal(d, one.step(o).actions)
+        assert np.abs(d - a).max() > 1e-3 and 0 < np.abs(h - a).max() < np.abs(d - a).max()  # a smaller start, closer to the centre
 
 
 def test_denoising_leaves_the_prefix_cache_untouched_and_storage_is_never_reallocated(micro):
