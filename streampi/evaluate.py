@@ -60,6 +60,7 @@ class EvalConfig:
     table_lift: float = 0.0  # [m] executor: raise gripper-table knots up to this instead of refusing
     video_dir: str | None = None
     noise_scale: float = 1.0  # the flow's starting noise is N(0, noise_scale^2): 0 gives one deterministic chunk per input
+    fixed_noise: bool = False  # one noise draw per episode, reused by every chunk
 
 
 def trained_instruction(checkpoint: str) -> str | None:
@@ -93,17 +94,14 @@ def _worker_init(cfg: EvalConfig) -> None:
     torch.set_num_threads(1)
 
     policy = load_policy(cfg.checkpoint, cfg.instruction, frames=cfg.frames, cache=cfg.cache, mode=cfg.mode,
-                         noise_scale=cfg.noise_scale)
+                         noise_scale=cfg.noise_scale, fixed_noise=cfg.fixed_noise)
     _WORKER.update(cfg=cfg, policy=policy, env=sim.make(cfg.task, seed=cfg.seed, **dict(cfg.options)))
 
 
 def _run_one(seed: int) -> dict:
     cfg, policy, env = _WORKER["cfg"], _WORKER["policy"], _WORKER["env"]
     env.seed = seed
-    policy.reset()
-    import torch
-
-    torch.manual_seed(seed)  # the flow-matching noise of this episode
+    policy.reset(seed=seed)  # the flow-matching noise of this episode, whichever worker runs it
     rollout = RolloutConfig(max_frames=cfg.max_frames or env.max_steps, interval=cfg.interval, jitter=(3, 7) if cfg.jitter else None, executor=cfg.executor,
                             table_lift=cfg.table_lift)
     keep_video = seed - cfg.seed < cfg.videos
@@ -166,6 +164,9 @@ def evaluate(cfg: EvalConfig, workers: int = 1, progress: bool = True) -> dict:
         "mean_policy_step_s": float(np.mean([r["mean_step_s"] for r in episodes])) if episodes else 0.0,
         "wall_s": round(time.time() - t0, 1),
         "workers": workers,
+        # the policy's noise generator restarts at each episode's seed (before session 14 it ran on across the
+        # episodes of a worker, so a cell's draws depended on the worker count and order)
+        "noise_seeding": "per episode",
         "episodes_detail": episodes,
     }
 
@@ -174,6 +175,7 @@ def markdown(result: dict, command: str) -> str:
     c = result["config"]
     lo, hi = result["wilson95"]
     noise = f", noise scale {c['noise_scale']:g}" if c.get("noise_scale", 1.0) != 1.0 else ""
+    noise += ", one noise draw per episode" if c.get("fixed_noise") else ""
     lines = [
         f"# eval {c['task']}: {Path(c['checkpoint']).as_posix()}",
         "",
@@ -215,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--noise-scale", type=float, default=1.0,
                     help="scale of the flow's starting noise: 1 samples the learned distribution, 0 is deterministic")
+    ap.add_argument("--fixed-noise", action="store_true", help="one noise draw per episode, reused by every chunk")
     args = ap.parse_args(argv)
     if not Path(args.checkpoint, "config.json").exists():
         print(f"streampi eval: {args.checkpoint} is not a checkpoint directory", file=sys.stderr)
@@ -224,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
                      mode=args.mode, jitter=args.jitter, executor=not args.no_executor, seed=args.seed,
                      options=tuple(sorted(args.option)), instruction=args.instruction, table_lift=args.table_lift,
                      videos=args.videos, video_dir=str(out) + "_videos" if args.videos else None,
-                     noise_scale=args.noise_scale)
+                     noise_scale=args.noise_scale, fixed_noise=args.fixed_noise)
     result = evaluate(cfg, args.workers, progress=not args.no_progress)
     command = "streampi eval " + " ".join(argv)
     from streampi.bench.report import machine

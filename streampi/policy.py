@@ -75,6 +75,7 @@ class StreamPolicy:
         tokenizer=None,
         pack_prompt: bool = True,
         noise_scale: float = 1.0,
+        fixed_noise: bool = False,
     ):
         if frames < 1:
             raise ValueError(f"frames must be >= 1, got {frames}")
@@ -100,6 +101,10 @@ class StreamPolicy:
         # The flow starts from N(0, noise_scale^2): 1 samples the learned action distribution, 0 always starts
         # from its centre (one deterministic chunk per input); in between trades spread for variety.
         self.noise_scale = float(noise_scale)
+        # fixed_noise: one draw per reset(), reused by every step, so that successive chunks of an episode start
+        # from the same point of the flow (a multi-modal policy then keeps to one mode instead of re-drawing it).
+        self.fixed_noise = fixed_noise
+        self._episode_noise: torch.Tensor | None = None
         self.name = name or f"StreamPI T={frames} {cache}/{mode}"
         if norm_stats is None:
             norm_stats = {"state": identity_stats(STATE_DIM), "actions": identity_stats(ACTION_DIM)}
@@ -124,10 +129,14 @@ class StreamPolicy:
         return cls(model, norm_stats=stats, **kw)
 
     # ---- state -------------------------------------------------------------------------------
-    def reset(self) -> None:
-        """Forget all cached units and the step counter (keeps a set_instruction override)."""
+    def reset(self, seed: int | None = None) -> None:
+        """Forget all cached units and the step counter (keeps a set_instruction override); with ``seed``,
+        restart the noise generator there, so an episode's chunks do not depend on the episodes before it."""
         self._flush()
         self._seq = 0
+        self._episode_noise = None
+        if seed is not None:
+            self._gen.manual_seed(seed)
 
     def _flush(self) -> None:
         self._cache.clear()
@@ -176,7 +185,12 @@ class StreamPolicy:
     def _noise(self, noise) -> torch.Tensor:
         H, A = self.config.action_horizon, self.config.action_dim
         if noise is None:  # an explicit noise argument is used as given, unscaled
-            return self.noise_scale * torch.randn(1, H, A, generator=self._gen, device=self.device)
+            if self.fixed_noise and self._episode_noise is not None:
+                return self._episode_noise
+            drawn = self.noise_scale * torch.randn(1, H, A, generator=self._gen, device=self.device)
+            if self.fixed_noise:
+                self._episode_noise = drawn
+            return drawn
         n = torch.as_tensor(np.asarray(noise, np.float32) if not isinstance(noise, torch.Tensor) else noise).float()
         if n.shape[-2:] != (H, A) or n.numel() != H * A:
             raise ValueError(f"noise must have shape ({H}, {A}), got {tuple(n.shape)}")

@@ -260,6 +260,30 @@ def test_noise_scale_zero_is_the_chunk_from_zero_noise_and_one_is_the_default(mi
         assert np.abs(d - a).max() > 1e-3 and 0 < np.abs(h - a).max() < np.abs(d - a).max()  # a smaller start, closer to the centre
 
 
+def test_fixed_noise_reuses_one_draw_per_episode_and_reset_seed_repeats_an_episode(micro):
+    cfg, model = micro
+    obs = ObsStream(cfg.vision.image_size, seed=9)
+    frames = [obs() for _ in range(3)]
+    fixed = StreamPolicy(model, frames=2, cache="sliding", fixed_noise=True)
+    reference = StreamPolicy(model, frames=2, cache="sliding")
+    fixed.reset(seed=5)
+    first = fixed.step(frames[0]).actions
+    noise = fixed._episode_noise[0].numpy()
+    assert np.abs(first - reference.step(frames[0], noise).actions).max() < 1e-5
+    for o in frames[1:]:  # every later step starts from the first step's draw
+        assert np.abs(fixed.step(o).actions - reference.step(o, noise).actions).max() < 1e-5
+    fixed.reset(seed=6)
+    fixed.step(frames[0])
+    assert not np.array_equal(fixed._episode_noise[0].numpy(), noise)  # a new episode, a new draw
+
+    fresh = StreamPolicy(model, frames=2, cache="sliding", seed=11)
+    fresh.reset(seed=5)
+    run = [fresh.step(o).actions for o in frames]
+    fresh.step(obs())  # an episode in between ...
+    fresh.reset(seed=5)  # ... does not change what seed 5 gives
+    assert all(np.array_equal(a, fresh.step(o).actions) for a, o in zip(run, frames))
+
+
 def test_denoising_leaves_the_prefix_cache_untouched_and_storage_is_never_reallocated(micro):
     cfg, model = micro
     policy = StreamPolicy(model, frames=2, cache="sliding")
