@@ -17,7 +17,8 @@
 #     grid pooled 2x2 instead of 4x4 (36 tokens per view instead of 9; pooling has no weights, so A loads
 #     unchanged), then stage B and the cells from it; runs <prefix>ap2_t1 / <prefix>bp2_*, cells p2_*;
 #  V) ablations ($VARIANTS): stage B at T=5 with one change each: causal (causal attention inside a unit),
-#     d1 (fixed history gap 1, i.e. the last 5 consecutive frames);
+#     d1 (fixed history gap 1, i.e. the last 5 consecutive frames), nm (the shell game's sampling: fixed gap 5, the
+#     policy's spacing, and no temporal masking, so every sample holds all 5 frames; also run with one frame, nmx1);
 #  D) (DAGGER=K) K DAgger rounds after B, as the shell game had (scripts/exp_shell_game_dart.sh): round k records
 #     $DAGGER_EPS episodes (default 120; seeds 5000+1000(k-1) + 10000*SEED) in which the previous stage's T=5 model
 #     moves the arms (sliding cache, every 5 frames) and the expert's chunks are the labels (record --driver), adds
@@ -108,6 +109,7 @@ for v in ${VARIANTS:-}; do
   case $v in
     causal) stage "$RUNS/${B}_causal$SFX" 5 "$STEPS_B" --intra-unit causal ;;
     d1) stage "$RUNS/${B}_d1$SFX" 5 "$STEPS_B" --interval fixed --delta 1 ;;
+    nm) stage "$RUNS/${B}_nm$SFX" 5 "$STEPS_B" --interval fixed --delta 5 --mask none ;;
     *) echo "unknown variant $v" >&2; exit 2 ;;
   esac
 done
@@ -117,6 +119,7 @@ case "${CROSS:-1} $TS " in 1*" 5 "*)  # CROSS=0: only the T cells
   cell "${C}t5x1" "${B}_t5$SFX" 1 sliding; cell "${C}t5x3" "${B}_t5$SFX" 3 sliding; cell "${C}t5t" "${B}_t5$SFX" 5 tumbling ;;
 esac
 for v in ${VARIANTS:-}; do cell "$C$v" "${B}_$v$SFX" 5 sliding; done
+case " ${VARIANTS:-} " in *" nm "*) cell "${C}nmx1" "${B}_nm$SFX" 1 sliding ;; esac
 
 # D: DAgger rounds (DAGGER=K), each from the previous stage: B, then dg1, dg2, ...
 PREV=$B PREV_DS=$DS
