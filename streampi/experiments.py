@@ -12,6 +12,8 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
+
 from streampi.bench.report import RESULTS_DIR, format_table, machine
 
 
@@ -108,12 +110,29 @@ def ball_split(result: dict) -> dict | None:
     out = {"touched": sum(e["touched_ball"] for e in eps), "median_closest_cm": upper_median(e["closest_cm"] for e in eps),
            "straight": _successes([e["success"] for e in eps if e["drift_cm"] < STRAIGHT_CM]),
            "angled": _successes([e["success"] for e in eps if e["drift_cm"] >= STRAIGHT_CM])}
+    if "arm_y_cm" in eps[0]:
+        out["placement"] = placement_fit(eps)
     hide_after = (result.get("config") or {}).get("options", {}).get("hide_after")
     if hide_after is not None:
         unseen = [e["unseen_drift_cm"] for e in eps] if "unseen_drift_cm" in eps[0] else unseen_drifts([e["seed"] for e in eps], hide_after)
         out["unseen_far"] = _successes([e["success"] for e, u in zip(eps, unseen) if u > UNSEEN_CM])
         out["unseen_near"] = _successes([e["success"] for e, u in zip(eps, unseen) if u <= UNSEEN_CM])
     return out
+
+
+def placement_fit(eps: list[dict]) -> dict:
+    """Rolling ball: how well the gripper nearest the crossing point follows it (``arm_y_cm`` against
+    ``cross_y_cm``, the last moment before the crossing or the catch). The expert's slope and correlation are 1.0;
+    a policy that sends a gripper to the same few places whatever the ball does has both near 0. Also the median
+    sideways miss and height above the ball's centre in the episodes that failed."""
+    cross = np.array([e["cross_y_cm"] for e in eps], float)
+    arm = np.array([e["arm_y_cm"] for e in eps], float)
+    slope = float(np.polyfit(cross, arm, 1)[0]) if len(eps) > 1 and cross.std() > 0 else float("nan")
+    corr = float(np.corrcoef(cross, arm)[0, 1]) if len(eps) > 1 and cross.std() > 0 and arm.std() > 0 else float("nan")
+    misses = [e for e in eps if not e["success"]]
+    return {"slope": round(slope, 2), "corr": round(corr, 2),
+            "miss_median_sideways_cm": upper_median(round(abs(e["arm_y_cm"] - e["cross_y_cm"]), 1) for e in misses) if misses else None,
+            "miss_median_height_cm": upper_median(e["arm_height_cm"] for e in misses) if misses else None}
 
 
 # what streampi.evaluate stores for every episode besides the task's outcome() (and its pattern, a label like the others)
@@ -157,6 +176,11 @@ def outcome_text(result: dict) -> tuple[str, dict]:
         if "unseen_far" in ball:
             (kf, nf), (kn, nn) = ball["unseen_far"], ball["unseen_near"]
             text += f"; after it vanished > {UNSEEN_CM:.0f} cm {kf}/{nf}, less {kn}/{nn}"
+        if "placement" in ball:
+            p = ball["placement"]
+            text += f"; gripper y vs crossing y: slope {p['slope']}, corr {p['corr']}"
+            if p["miss_median_sideways_cm"] is not None:
+                text += f"; misses {p['miss_median_sideways_cm']} cm sideways, {p['miss_median_height_cm']} cm high (medians)"
         return text, ball
     counts = outcome_counts(result)
     parts = []
@@ -289,7 +313,6 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
 def _decision_batch(model, stats, dataset: str, frames: int, episodes: list[int], offsets, delta: int):
     """Shell game samples at ``release + o`` for each episode and offset, history at a fixed
     interval ``delta``, every unit visible: (builder, SampleIndices, per-sample meta)."""
-    import numpy as np
 
     from sim.tasks.shell_game import FPS, release_time
     from streampi.data.batches import BatchBuilder
@@ -324,7 +347,6 @@ def decision_loss(checkpoint: str, dataset: str, frames: int, episodes: list[int
     """Shell game: flow-matching loss on the frames right after the game master lets go (the only
     frames whose action chunk depends on the hidden answer), history at a fixed interval ``delta``,
     all units visible, fixed noise. A model that uses its memory has a lower loss there."""
-    import numpy as np
     import torch
 
     from streampi import checkpoint as ckpt
@@ -345,7 +367,6 @@ def nearest_reference_hits(pred, target, keys: list, slot) -> dict:
     """{key: [hit per sample]}: sample i hits when its prediction (N, H, A) is nearest (L2) to the
     reference of its own slot, a reference being the mean target of the samples with the same key
     and slot; a slot with no sample under a key is never chosen."""
-    import numpy as np
 
     refs = {}  # (key, slot) -> mean target of the samples with that key and slot
     for k in set(keys):
@@ -369,7 +390,6 @@ def decision_accuracy(checkpoint: str, dataset: str, frames: int, episodes: list
     at the same (swaps, offset) are the references (their mean over the episodes that end there);
     the prediction counts as the slot whose reference is nearest (normalized actions, L2). A model
     that remembers the cue scores ~100 % after the release, one that does not ~33 %."""
-    import numpy as np
     import torch
 
     from streampi import checkpoint as ckpt
@@ -406,7 +426,6 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
     ``drive="policy"`` the policy's chunks are executed instead (the closed loop, no noise), and the
     picks show where along the episode it changes its mind. ``policy``:
     anything with ``reset()`` and ``step(Observation) -> ActionChunk`` (a ``StreamPolicy``)."""
-    import numpy as np
     import torch
 
     import sim

@@ -92,6 +92,13 @@ def test_ball_split_separates_straight_from_angled_rolls():
     assert fields == split and "touched 2/4" in text and "1/2" in text
     assert ball_split({"episodes_detail": [{"success": True}]}) is None
 
+    # with the gripper's placement: one that follows the crossing point has slope and correlation 1
+    placed = [{**e, "cross_y_cm": y, "arm_y_cm": 2 * y + 1.0, "arm_height_cm": h} for e, y, h in zip(eps, (-10.0, -2.0, 4.0, 12.0), (1.0, 5.0, 2.0, 7.0))]
+    p = ball_split({"episodes_detail": placed})["placement"]
+    assert p["slope"] == 2.0 and p["corr"] == 1.0
+    assert p["miss_median_sideways_cm"] == 13.0 and p["miss_median_height_cm"] == 7.0  # the misses are 1 and 13 cm off, 5 and 7 cm high: the upper medians
+    assert "slope 2.0, corr 1.0" in outcome_text({"episodes": 4, "episodes_detail": placed})[0]
+
 
 def test_ball_split_of_the_hidden_ball_separates_drifts_after_it_vanished():
     """With ``hide_after``, success also splits on the sideways drift after the ball vanished, read from the

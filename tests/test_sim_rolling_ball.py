@@ -68,7 +68,10 @@ def test_a_catch_after_the_end_line_does_not_count(env):
     ex = env.expert()
     while not env.done:
         env.advance(ex.act(env.privileged(), 1)[0])
-    assert env.success() and env.outcome()["closest_cm"] < R.CATCH_RADIUS * 100
+    out = env.outcome()
+    assert env.success() and out["closest_cm"] < R.CATCH_RADIUS * 100
+    # where the expert's gripper was when it caught the ball: on the crossing point, low
+    assert abs(out["arm_y_cm"] - out["cross_y_cm"]) < 2.0 and 0.0 < out["arm_height_cm"] < 3.0
 
     from sim import experts as E
     env.reset(seed=1)
@@ -81,7 +84,11 @@ def test_a_catch_after_the_end_line_does_not_count(env):
     while not env.done:
         env.advance(target)
     assert not env.success()
-    assert env.outcome()["closest_cm"] > R.CATCH_RADIUS * 100
+    out = env.outcome()
+    assert out["closest_cm"] > R.CATCH_RADIUS * 100
+    # the parked gripper, measured when the ball crosses the catch line: where it was parked
+    park_y = env.grasp_positions()[0 if arm == "left" else 1][1]
+    assert out["arm_y_cm"] == pytest.approx(100 * park_y, abs=0.2) and out["arm_height_cm"] < 3.0
 
 
 def _orange_pixels(image: np.ndarray) -> int:

@@ -90,9 +90,16 @@ class RollingBall(TaskEnv):
         self.caught = False  # a grasp site came within CATCH_RADIUS of the ball in front of the end line
         self.touched = False  # an arm touched the ball (anywhere, any time)
         self.closest = math.inf  # [m] nearest either grasp site came to the ball while it was in front of the end line
+        # [m] (y, z) of the grasp site nearest the crossing point sideways, the last time before the ball would cross the
+        # catch line (cross_time) or was caught: where the policy put its gripper for the ball, right or wrong
+        self.placement: tuple[float, float] | None = None
 
     def _pre_step(self, sim) -> None:
         self._place_seen_ball()
+        if not self.caught and sim.time <= self.cross_time + 1e-9:
+            g = self.grasp_positions()
+            near = int(np.argmin(np.abs(g[:, 1] - self.cross_pos[1])))
+            self.placement = (float(g[near, 1]), float(g[near, 2]))
         ball = sim.body_pos("ball")
         self.touched |= bool(self.arm_contacts(self._ball_geom)[0])
         if ball[0] >= END_X:
@@ -151,6 +158,9 @@ class RollingBall(TaskEnv):
                "cross_y_cm": round(100 * float(self.cross_pos[1]), 1), "drift_cm": self.drift_cm()}
         if self.hidden_pos is not None:
             out["unseen_drift_cm"] = self.unseen_drift_cm()
+        if self.placement is not None:
+            out["arm_y_cm"] = round(100 * self.placement[0], 1)  # compare with cross_y_cm
+            out["arm_height_cm"] = round(100 * (self.placement[1] - RADIUS), 1)  # above the ball's centre
         return out
 
     def drift_cm(self) -> float:
