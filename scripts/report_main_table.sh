@@ -15,8 +15,11 @@ LOGS=""
 for sfx in "" _s1; do
   for p in "" p2_; do  # 9 tokens per view; POOL=2: 36
     # *_more: more episodes of a cell, later seeds; dec_*: the rolling ball's decision-frame stage;
-    # t5x10: the T=5 model run with 10 frames; bl_t1: stage B's T=1 model trained longer
-    for c in t1 t3 t5 t5x1 t5x3 t5x10 t5t causal d1 t1_more t5_more dec_t1 dec_t5 dec_t5x1 bl_t1; do
+    # t5x10: the T=5 model run with 10 frames; bl_t1: stage B's T=1 model trained longer; nm(x1): the variant
+    # without temporal masking (and run with one frame); _rs / _fx / _ns0 / _ns05: stage B's T=1 and T=5 cells
+    # again with seeded noise / one noise draw per episode / noise scale 0 / 0.5 (the hidden ball's sampling checks)
+    for c in t1 t3 t5 t5x1 t5x3 t5x10 t5t causal d1 nm nmx1 t1_more t5_more dec_t1 dec_t5 dec_t5x1 bl_t1 \
+             t1_rs t5_rs t1_fx t5_fx t1_ns0 t5_ns0 t1_ns05 t5_ns05; do
       [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
     done
   done
@@ -29,7 +32,7 @@ for sfx in "" _s1; do
     [ -f "$RUNS/eval/$TAG${sfx}_dg${k}own_t1.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_dg${k}own_t1.json"
     DG_RUNS="$DG_RUNS dg${k}_t1 dg${k}_t3 dg${k}_t5 dg${k}own_t1"
   done
-  for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b_causal b_d1 ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1 $DG_RUNS \
+  for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b_causal b_d1 b_nm ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1 $DG_RUNS \
            dec1_t1 dec1_t5 dec_t1 dec_t5 bl_t1; do
     [ -f "$RUNS/$PRE$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$PRE$d$sfx/train_log.jsonl"
   done

@@ -57,11 +57,13 @@ ROWS = (
 
 
 def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5) -> dict | None:
-    """The cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift), policy every
-    ``delta`` frames, sliding unless T=1."""
+    """The first cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift, the flow's
+    own noise), policy every ``delta`` frames, sliding unless T=1."""
     for c in cells:
         label = c["label"]
         if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label:
+            continue
+        if re.search(r", noise \d|fixed noise", label):  # a sampling check, not the cell
             continue
         if not re.search(rf" δ={delta}(?!\d)", label):  # also leaves out test-time jitter (δ~U{3..7})
             continue

@@ -15,6 +15,8 @@ CELLS = [_cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5, lift 2 cm
          _cell("b_t5: train T=5, 1500 steps → eval T=5 tumbling δ=5", 97),  # tumbling: T=5's cell is the sliding one
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ~U{3..7}", 96),  # test-time jitter
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=7", 95),  # another policy spacing than the table's
+         _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5, noise 0", 94),  # sampling checks
+         _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5, fixed noise, seeded noise", 93),
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5", 50),
          _cell("b_t1_s1: train T=1, 1500 steps → eval T=1 tumbling δ=5", 20),
          _cell("b_t5_s1: train T=5, 1500 steps → eval T=5 sliding δ=7", 45),
