@@ -95,7 +95,7 @@ def test_ball_split_separates_straight_from_angled_rolls():
     # with the gripper's placement: one that follows the crossing point has slope and correlation 1
     placed = [{**e, "cross_y_cm": y, "arm_y_cm": 2 * y + 1.0, "arm_height_cm": h} for e, y, h in zip(eps, (-10.0, -2.0, 4.0, 12.0), (1.0, 5.0, 2.0, 7.0))]
     p = ball_split({"episodes_detail": placed})["placement"]
-    assert p["slope"] == 2.0 and p["corr"] == 1.0
+    assert p["slope"] == 2.0 and p["corr"] == 1.0 and p["median_sideways_cm"] == 9.0  # 9, 1, 5 and 13 cm off
     assert p["miss_median_sideways_cm"] == 13.0 and p["miss_median_height_cm"] == 7.0  # the misses are 1 and 13 cm off, 5 and 7 cm high: the upper medians
     assert "slope 2.0, corr 1.0" in outcome_text({"episodes": 4, "episodes_detail": placed})[0]
 
