@@ -122,19 +122,26 @@ def ball_split(result: dict) -> dict | None:
 
 def placement_fit(eps: list[dict]) -> dict:
     """Rolling ball: how well the gripper nearest the crossing point follows it (``arm_y_cm`` against
-    ``cross_y_cm``, the last moment before the crossing or the catch). The expert's slope and correlation are 1.0;
-    a policy that sends a gripper to the same few places whatever the ball does has both near 0 (pooled over both
-    arms, the side chosen alone gives some slope). Also the median sideways offset over all episodes (the expert's:
-    under 1 cm) and the median sideways miss and height above the ball's centre in the episodes that failed."""
-    cross = np.array([e["cross_y_cm"] for e in eps], float)
-    arm = np.array([e["arm_y_cm"] for e in eps], float)
-    slope = float(np.polyfit(cross, arm, 1)[0]) if len(eps) > 1 and cross.std() > 0 else float("nan")
-    corr = float(np.corrcoef(cross, arm)[0, 1]) if len(eps) > 1 and cross.std() > 0 and arm.std() > 0 else float("nan")
+    ``cross_y_cm``, the last moment before the crossing or the catch), fitted per arm the expert would send
+    (pooled over both arms, picking the right side alone would give a slope). The expert's slopes and
+    correlations are 1; a policy that puts its gripper in the same place whatever the ball does has both near 0.
+    Also the median sideways offset over all episodes (the expert's: under 1 cm) and the median sideways miss and
+    height above the ball's centre in the episodes that failed."""
+    from sim.experts import arm_for
+
+    out: dict = {}
+    for arm in ("left", "right"):
+        side = [e for e in eps if arm_for(e["cross_y_cm"] / 100) == arm]
+        cross = np.array([e["cross_y_cm"] for e in side], float)
+        placed = np.array([e["arm_y_cm"] for e in side], float)
+        fit = len(side) > 2 and cross.std() > 0 and placed.std() > 0
+        out[f"slope_{arm}"] = round(float(np.polyfit(cross, placed, 1)[0]), 2) if fit else None
+        out[f"corr_{arm}"] = round(float(np.corrcoef(cross, placed)[0, 1]), 2) if fit else None
     misses = [e for e in eps if not e["success"]]
-    return {"slope": round(slope, 2), "corr": round(corr, 2),
-            "median_sideways_cm": upper_median(round(abs(e["arm_y_cm"] - e["cross_y_cm"]), 1) for e in eps),
-            "miss_median_sideways_cm": upper_median(round(abs(e["arm_y_cm"] - e["cross_y_cm"]), 1) for e in misses) if misses else None,
-            "miss_median_height_cm": upper_median(e["arm_height_cm"] for e in misses) if misses else None}
+    out["median_sideways_cm"] = upper_median(round(abs(e["arm_y_cm"] - e["cross_y_cm"]), 1) for e in eps)
+    out["miss_median_sideways_cm"] = upper_median(round(abs(e["arm_y_cm"] - e["cross_y_cm"]), 1) for e in misses) if misses else None
+    out["miss_median_height_cm"] = upper_median(e["arm_height_cm"] for e in misses) if misses else None
+    return out
 
 
 # what streampi.evaluate stores for every episode besides the task's outcome() (and its pattern, a label like the others)
@@ -180,7 +187,8 @@ def outcome_text(result: dict) -> tuple[str, dict]:
             text += f"; after it vanished > {UNSEEN_CM:.0f} cm {kf}/{nf}, less {kn}/{nn}"
         if "placement" in ball:
             p = ball["placement"]
-            text += f"; gripper y vs crossing y: slope {p['slope']}, corr {p['corr']}, {p['median_sideways_cm']} cm off (median)"
+            text += (f"; gripper y vs crossing y, left / right arm: slope {p['slope_left']} / {p['slope_right']}, "
+                     f"corr {p['corr_left']} / {p['corr_right']}; {p['median_sideways_cm']} cm off (median)")
             if p["miss_median_sideways_cm"] is not None:
                 text += f"; misses {p['miss_median_sideways_cm']} cm sideways, {p['miss_median_height_cm']} cm high (medians)"
         return text, ball

@@ -92,12 +92,17 @@ def test_ball_split_separates_straight_from_angled_rolls():
     assert fields == split and "touched 2/4" in text and "1/2" in text
     assert ball_split({"episodes_detail": [{"success": True}]}) is None
 
-    # with the gripper's placement: one that follows the crossing point has slope and correlation 1
-    placed = [{**e, "cross_y_cm": y, "arm_y_cm": 2 * y + 1.0, "arm_height_cm": h} for e, y, h in zip(eps, (-10.0, -2.0, 4.0, 12.0), (1.0, 5.0, 2.0, 7.0))]
+    # with the gripper's placement, fitted per arm the expert would send (left for crossing y > 3 cm)
+    ys, heights = (-10.0, -2.0, 4.0, 12.0, -6.0, 8.0), (1.0, 5.0, 2.0, 7.0, 1.0, 1.0)
+    placed = [{"success": k < 2, "touched_ball": False, "closest_cm": 6.0, "drift_cm": 1.0, "cross_y_cm": y, "arm_height_cm": h,
+               "arm_y_cm": 2 * y + 1.0 if y <= 3 else 10.0}  # the right arm follows the crossing point, the left stays
+              for k, (y, h) in enumerate(zip(ys, heights))]
     p = ball_split({"episodes_detail": placed})["placement"]
-    assert p["slope"] == 2.0 and p["corr"] == 1.0 and p["median_sideways_cm"] == 9.0  # 9, 1, 5 and 13 cm off
-    assert p["miss_median_sideways_cm"] == 13.0 and p["miss_median_height_cm"] == 7.0  # the misses are 1 and 13 cm off, 5 and 7 cm high: the upper medians
-    assert "slope 2.0, corr 1.0" in outcome_text({"episodes": 4, "episodes_detail": placed})[0]
+    assert p["slope_right"] == 2.0 and p["corr_right"] == 1.0
+    assert p["slope_left"] is None and p["corr_left"] is None  # a gripper that never moves: nothing to fit
+    # offsets 9, 1, 6, 2, 5, 2 cm; the misses (episodes 2-5) 6, 2, 5, 2 cm off and 2, 7, 1, 1 cm high: upper medians
+    assert p["median_sideways_cm"] == 5.0 and p["miss_median_sideways_cm"] == 5.0 and p["miss_median_height_cm"] == 2.0
+    assert "slope None / 2.0" in outcome_text({"episodes": 6, "episodes_detail": placed})[0]
 
 
 def test_ball_split_of_the_hidden_ball_separates_drifts_after_it_vanished():
