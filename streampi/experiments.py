@@ -137,10 +137,11 @@ def placement_fit(eps: list[dict]) -> dict:
         fit = len(side) > 2 and cross.std() > 0 and placed.std() > 0
         out[f"slope_{arm}"] = round(float(np.polyfit(cross, placed, 1)[0]), 2) if fit else None
         out[f"corr_{arm}"] = round(float(np.corrcoef(cross, placed)[0, 1]), 2) if fit else None
-    misses = [e for e in eps if not e["success"]]
-    out["median_sideways_cm"] = upper_median(round(abs(e["arm_y_cm"] - e["cross_y_cm"]), 1) for e in eps)
-    out["miss_median_sideways_cm"] = upper_median(round(abs(e["arm_y_cm"] - e["cross_y_cm"]), 1) for e in misses) if misses else None
-    out["miss_median_height_cm"] = upper_median(e["arm_height_cm"] for e in misses) if misses else None
+    sideways = [round(abs(e["arm_y_cm"] - e["cross_y_cm"]), 1) for e in eps]
+    missed = [not e["success"] for e in eps]
+    out["median_sideways_cm"] = upper_median(sideways)
+    out["miss_median_sideways_cm"] = upper_median(d for d, m in zip(sideways, missed) if m) if any(missed) else None
+    out["miss_median_height_cm"] = upper_median(e["arm_height_cm"] for e, m in zip(eps, missed) if m) if any(missed) else None
     return out
 
 
