@@ -324,7 +324,6 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
 def _decision_batch(model, stats, dataset: str, frames: int, episodes: list[int], offsets, delta: int):
     """Shell game samples at ``release + o`` for each episode and offset, history at a fixed
     interval ``delta``, every unit visible: (builder, SampleIndices, per-sample meta)."""
-
     from sim.tasks.shell_game import FPS, release_time
     from streampi.data.batches import BatchBuilder
     from streampi.data.framecache import FrameCache
@@ -378,7 +377,6 @@ def nearest_reference_hits(pred, target, keys: list, slot) -> dict:
     """{key: [hit per sample]}: sample i hits when its prediction (N, H, A) is nearest (L2) to the
     reference of its own slot, a reference being the mean target of the samples with the same key
     and slot; a slot with no sample under a key is never chosen."""
-
     refs = {}  # (key, slot) -> mean target of the samples with that key and slot
     for k in set(keys):
         rows = np.array([kk == k for kk in keys])
