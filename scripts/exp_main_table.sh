@@ -25,7 +25,9 @@
 #     them to the previous round's data, and fine-tunes every T from its own previous stage for $STEPS_D steps
 #     (default $STEPS_B) on it: the same data and steps for every T; runs <prefix>dg<k>_t<T>, cells dg<k>_t<T>
 #     and the T=5 model at T=1 (dg<k>_t5x1: does it use its history?).
-# PERTURB sets the recording's joint noise (default 0.02 rad).
+# PERTURB sets the recording's joint noise (default 0.02 rad). KEYPOINTS=1 adds the vision tower's keypoint readout
+# (streampi/model/vision.py) to every stage's model: runs <prefix>k..., cells k_...
+# ("vision__keypoints" in the overrides), on the same data.
 # Runs go to $RUNS/<prefix><run> (the rolling ball's prefix is empty: it came first), cells to
 # $RUNS/eval/<tag><seed>_<cell>; scripts/report_main_table.sh TASK collects them.
 # CROSS=0 leaves out the T=5 model's cross-stream and tumbling cells.
@@ -49,6 +51,8 @@ STEPS_P=${STEPS_P:-1500}
 mkdir -p "$RUNS/eval"
 . "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant, front camera), PY
 DS=$RUNS/${TAG}_ds$SFX
+KP=""  # KEYPOINTS=1: the vision tower's keypoint readout (vision__keypoints); runs <prefix>ka_t1, <prefix>kb_*, cells k_*
+if [ "${KEYPOINTS:-0}" = 1 ]; then MODEL="$MODEL,vision__keypoints=true" KP=k; fi
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
@@ -57,7 +61,7 @@ grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.c
     --instruction "$PROMPT" --resume > "$RUNS/${PRE}record$SFX.log" 2>&1 \
     || grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log"  # finished short of 240 (perturbed experts failed): go on with it
 
-A=$RUNS/${PRE}a_t1$SFX
+A=$RUNS/${PRE}${KP}a_t1$SFX
 [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A" \
     --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume --out "$A" > "$A.log" 2>&1
 EVAL="--task $SIM_TASK $TASK_OPTS --workers 2 --no-progress --interval 5"
@@ -66,25 +70,25 @@ check() {
   [ -f "$RUNS/eval/sel_$PRE$1$SFX.json" ] || $PY -m streampi.cli eval --checkpoint "$2/final" --frames 1 $EVAL \
       --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_$PRE$1$SFX"
 }
-check a "$A"
+check "${KP}a" "$A"
 if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one more cosine cycle) before the stages
-  A2=$RUNS/${PRE}a2_t1$SFX
+  A2=$RUNS/${PRE}${KP}a2_t1$SFX
   [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A2" \
       --lr 5e-4 --warmup 20 --val-every 1000 --save-every 1000 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
-  check a2 "$A2"
+  check "${KP}a2" "$A2"
   A=$A2
 fi
 
-INIT=$A B=${PRE}b C="" POOL_FLAGS=""
+INIT=$A B=${PRE}${KP}b C="${KP:+k_}" POOL_FLAGS=""
 if [ "$POOL" != 4 ]; then
   POOL_FLAGS="--overrides ${MODEL/vision__pool=4/vision__pool=$POOL}"  # argparse keeps the last --overrides
-  AP=$RUNS/${PRE}ap${POOL}_t1$SFX
+  AP=$RUNS/${PRE}${KP}ap${POOL}_t1$SFX
   # shellcheck disable=SC2086  # $POOL_FLAGS is a list of flags
   [ -f "$AP/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS --threads 2 --frames 1 \
       --steps "$STEPS_P" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume \
       --out "$AP" > "$AP.log" 2>&1
-  check "ap$POOL" "$AP"
-  INIT=$AP B=${PRE}bp$POOL C=p${POOL}_
+  check "${KP}ap$POOL" "$AP"
+  INIT=$AP B=${PRE}${KP}bp$POOL C=${KP:+k_}p${POOL}_
 fi
 
 # stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done;

@@ -61,6 +61,7 @@ class EvalConfig:
     video_dir: str | None = None
     noise_scale: float = 1.0  # the flow's starting noise is N(0, noise_scale^2): 0 gives one deterministic chunk per input
     fixed_noise: bool = False  # one noise draw per episode, reused by every chunk
+    hide_state: bool | None = None  # mask the prompt's state tokens; None: as the checkpoint was trained
 
 
 def trained_instruction(checkpoint: str) -> str | None:
@@ -70,15 +71,23 @@ def trained_instruction(checkpoint: str) -> str | None:
     return tasks[0] if len(tasks) == 1 else None
 
 
-def load_policy(checkpoint: str, instruction: str | None = None, **kw):
+def trained_without_state(checkpoint: str) -> bool:
+    """The checkpoint never saw the state in training (``train --state-dropout 1``)."""
+    cfg = json.loads((Path(checkpoint) / "config.json").read_text())
+    return float(cfg.get("extra", {}).get("train", {}).get("state_dropout") or 0.0) >= 1.0
+
+
+def load_policy(checkpoint: str, instruction: str | None = None, hide_state: bool | None = None, **kw):
     """``StreamPolicy`` for a checkpoint as it was trained: its number of views (the first
-    ``num_views`` of ``CAMERAS``) and, unless ``instruction`` is given, its training instruction."""
+    ``num_views`` of ``CAMERAS``), unless ``instruction`` is given its training instruction, and
+    unless ``hide_state`` is given the state hidden if it never saw one."""
     from streampi.checkpoint import load_config
     from streampi.policy import StreamPolicy
     from streampi.types import CAMERAS
 
     views = load_config(checkpoint).num_views
-    policy = StreamPolicy.from_checkpoint(checkpoint, cameras=CAMERAS[:views], **kw)
+    hide = trained_without_state(checkpoint) if hide_state is None else hide_state
+    policy = StreamPolicy.from_checkpoint(checkpoint, cameras=CAMERAS[:views], hide_state=hide, **kw)
     text = instruction or trained_instruction(checkpoint)
     if text:
         policy.set_instruction(text)
@@ -94,7 +103,7 @@ def _worker_init(cfg: EvalConfig) -> None:
     torch.set_num_threads(1)
 
     policy = load_policy(cfg.checkpoint, cfg.instruction, frames=cfg.frames, cache=cfg.cache, mode=cfg.mode,
-                         noise_scale=cfg.noise_scale, fixed_noise=cfg.fixed_noise)
+                         noise_scale=cfg.noise_scale, fixed_noise=cfg.fixed_noise, hide_state=cfg.hide_state)
     _WORKER.update(cfg=cfg, policy=policy, env=sim.make(cfg.task, seed=cfg.seed, **dict(cfg.options)))
 
 
@@ -176,6 +185,7 @@ def markdown(result: dict, command: str) -> str:
     lo, hi = result["wilson95"]
     noise = f", noise scale {c['noise_scale']:g}" if c.get("noise_scale", 1.0) != 1.0 else ""
     noise += ", one noise draw per episode" if c.get("fixed_noise") else ""
+    noise += ", state hidden" if c.get("hide_state") else ""
     lines = [
         f"# eval {c['task']}: {Path(c['checkpoint']).as_posix()}",
         "",
@@ -218,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise-scale", type=float, default=1.0,
                     help="scale of the flow's starting noise: 1 samples the learned distribution, 0 is deterministic")
     ap.add_argument("--fixed-noise", action="store_true", help="one noise draw per episode, reused by every chunk")
+    ap.add_argument("--hide-state", action="store_true", help="mask the state tokens (default: only for a checkpoint trained without them)")
     args = ap.parse_args(argv)
     if not Path(args.checkpoint, "config.json").exists():
         print(f"streampi eval: {args.checkpoint} is not a checkpoint directory", file=sys.stderr)
@@ -227,7 +238,8 @@ def main(argv: list[str] | None = None) -> int:
                      mode=args.mode, jitter=args.jitter, executor=not args.no_executor, seed=args.seed,
                      options=tuple(sorted(args.option)), instruction=args.instruction, table_lift=args.table_lift,
                      videos=args.videos, video_dir=str(out) + "_videos" if args.videos else None,
-                     noise_scale=args.noise_scale, fixed_noise=args.fixed_noise)
+                     noise_scale=args.noise_scale, fixed_noise=args.fixed_noise,
+                     hide_state=True if args.hide_state else trained_without_state(args.checkpoint))
     result = evaluate(cfg, args.workers, progress=not args.no_progress)
     command = "streampi eval " + " ".join(argv)
     from streampi.bench.report import machine

@@ -51,7 +51,7 @@ from .model import StreamPI
 from .model.image import preprocess_image
 from .model.masks import position_ids
 from .model.normalize import identity_stats, normalize, unnormalize, validate_stats
-from .model.prompt import PromptBuilder
+from .model.prompt import PromptBuilder, state_token_mask
 from .types import ACTION_DIM, CAMERAS, STATE_DIM, ActionChunk, CachedFrame, Observation
 
 CACHES = ("tumbling", "sliding")
@@ -76,6 +76,7 @@ class StreamPolicy:
         pack_prompt: bool = True,
         noise_scale: float = 1.0,
         fixed_noise: bool = False,
+        hide_state: bool = False,
     ):
         if frames < 1:
             raise ValueError(f"frames must be >= 1, got {frames}")
@@ -111,6 +112,10 @@ class StreamPolicy:
         validate_stats(norm_stats, {"state": STATE_DIM, "actions": ACTION_DIM})
         self.norm_stats = norm_stats
         self.prompt = PromptBuilder(cfg, tokenizer)  # tokenizer: e.g. SentencePieceTokenizer(path) for pi05 weights
+        # hide_state: the prompt's state tokens are masked, for a model trained without them (train --state-dropout 1)
+        self.hide_state = bool(hide_state)
+        if self.hide_state:
+            state_token_mask(np.zeros(1, np.int64), self.prompt.tokenizer)  # fails now for a tokenizer that cannot
         self.device = model.vision_proj.weight.device
         self._gen = torch.Generator(device=self.device).manual_seed(seed)
         # Packing needs one prompt length per instruction: a state-independent length, and no
@@ -173,6 +178,8 @@ class StreamPolicy:
         if self.pack_prompt:
             n = int(tok_valid.sum())  # the real prompt, left-aligned: the rest is padding
             tokens, tok_valid = tokens[:n], tok_valid[:n]
+        if self.hide_state:  # the state's tokens stay in the unit, masked, as in training (state_dropout)
+            tok_valid = tok_valid & ~state_token_mask(tokens, self.prompt.tokenizer)
         d = self.device
         return {
             "images": torch.from_numpy(imgs)[None, None].to(d),

@@ -63,6 +63,9 @@ class TrainConfig:
     threads: int = 2
     intra_unit: str = "bidirectional"
     augment: bool = False  # colour jitter + pixel noise on the training images (batches.color_jitter)
+    # hide each sample's state tokens with this probability (1 = never show the state): the proprio shortcut
+    # otherwise lets a policy ignore small objects in the images (see docs/results/rolling_ball_hidden.md)
+    state_dropout: float = 0.0
     time_alpha: float = 1.5  # flow-matching time ~ Beta(time_alpha, 1); pi0.5 uses 1.5, larger = more weight near pure noise
     overrides: str = ""  # extra preset overrides "key=value,key=value"
 
@@ -209,7 +212,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     for step in range(start_step, cfg.steps):
         rng = np.random.default_rng([cfg.seed, step])
         idx = sampler.sample(rng, cfg.batch_size)
-        batch = builder.build(idx, rng, rows=mine, device=device, augment=cfg.augment)
+        batch = builder.build(idx, rng, rows=mine, device=device, augment=cfg.augment, state_dropout=cfg.state_dropout)
         # Weight by this rank's share of valid actions: DDP averages over ranks, so the sum over
         # ranks of (share * world * local mean) equals the whole batch's valid-weighted mean.
         n_valid = batch["action_valid"].sum().to(torch.float64)
@@ -228,7 +231,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         if dist.main:
             rec = {"step": step + 1, "loss": global_loss, "lr": lr_at(step, cfg), "grad_norm": float(grad_norm), "elapsed_s": round(time.time() - t0, 2)}
             if cfg.val_episodes and ((step + 1) % cfg.val_every == 0 or step + 1 == cfg.steps):
-                rec["val_loss"] = validation_loss(model, builder, ds, val_eps, scfg, cfg.seed, device)
+                rec["val_loss"] = validation_loss(model, builder, ds, val_eps, scfg, cfg.seed, device,
+                                                  hide_state=cfg.state_dropout >= 1.0)
             if (step + 1) % cfg.log_every == 0 or step + 1 == cfg.steps or "val_loss" in rec:
                 log.write(json.dumps(rec) + "\n")
                 log.flush()
@@ -250,14 +254,16 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
 
 
 @torch.no_grad()
-def validation_loss(model, builder: BatchBuilder, ds: LeRobotDataset, episodes: np.ndarray, scfg: SamplerConfig, seed: int, device, batches: int = 4, batch_size: int = 32) -> float:
-    """Flow-matching loss on held-out episodes with fixed indices and noise (comparable across steps)."""
+def validation_loss(model, builder: BatchBuilder, ds: LeRobotDataset, episodes: np.ndarray, scfg: SamplerConfig, seed: int, device,
+                    batches: int = 4, batch_size: int = 32, hide_state: bool = False) -> float:
+    """Flow-matching loss on held-out episodes with fixed indices and noise (comparable across steps),
+    with the state shown as the policy shows it (``hide_state`` for a model trained never to see it)."""
     model.eval()
     sampler = StreamSampler(ds.bounds, scfg, episodes)
     total, n = 0.0, 0
     for i in range(batches):
         rng = np.random.default_rng([seed, 10_000_000 + i])
-        batch = builder.build(sampler.sample(rng, batch_size), rng, device=device)
+        batch = builder.build(sampler.sample(rng, batch_size), rng, device=device, state_dropout=float(hide_state))
         total += float(model.loss(batch))
         n += 1
     model.train()

@@ -110,3 +110,28 @@ def test_ddp_two_processes_equal_one(dataset, tmp_path):
     l1 = [json.loads(l)["loss"] for l in (tmp_path / "single/train_log.jsonl").read_text().splitlines()]
     l2 = [json.loads(l)["loss"] for l in (tmp_path / "ddp/train_log.jsonl").read_text().splitlines()]
     np.testing.assert_allclose(l1, l2, rtol=1e-4)
+
+
+def test_state_dropout_hides_only_the_state_tokens_and_zero_changes_no_draw(dataset):
+    from streampi.data.batches import BatchBuilder
+    from streampi.data.framecache import FrameCache
+    from streampi.data.lerobot import LeRobotDataset
+    from streampi.data.sampler import SamplerConfig, StreamSampler
+    from streampi.train import TrainConfig, build_model
+
+    ds = LeRobotDataset(dataset)
+    model = build_model(TrainConfig(dataset=str(dataset), out="-", overrides=MICRO))
+    builder = BatchBuilder(ds, FrameCache.build(ds), model.config)
+    idx = StreamSampler(ds.bounds, SamplerConfig(frames=3, horizon=8)).sample(np.random.default_rng(0), 64)
+    plain = builder.build(idx, np.random.default_rng(1))
+    zero = builder.build(idx, np.random.default_rng(1), state_dropout=0.0)
+    assert all(torch.equal(plain[k], zero[k]) for k in plain)
+    dropped = builder.build(idx, np.random.default_rng(1), state_dropout=1.0)
+    hidden = (plain["token_valid"] & ~dropped["token_valid"]).sum(-1)  # (B, T) tokens hidden per unit
+    assert torch.all(hidden == model.config.state_dim)
+    assert torch.equal(plain["noise"], dropped["noise"]) and torch.equal(plain["time"], dropped["time"])
+    half = builder.build(idx, np.random.default_rng(1), state_dropout=0.5)
+    per_sample = (plain["token_valid"] & ~half["token_valid"]).sum((-1, -2))
+    assert set(per_sample.tolist()) == {0, 3 * model.config.state_dim} and 16 < int((per_sample > 0).sum()) < 48
+    with pytest.raises(ValueError, match="state_dropout"):
+        builder.build(idx, np.random.default_rng(1), state_dropout=1.5)

@@ -104,16 +104,30 @@ class BatchBuilder:
             for i in range(a, b):
                 tokens[i], valid[i] = prompts(task, state[i])
         self.tokens, self.token_valid = torch.from_numpy(tokens), torch.from_numpy(valid)
+        self._state_tokens = None  # (N, L) bool, built on the first build() that hides the state
+        self._tokenizer = prompts.tokenizer
         actions = normalize(self.ds.action, norm_stats["actions"])  # (N, 14)
         padded = np.zeros((self.ds.num_frames, c.action_dim), np.float32)
         padded[:, : actions.shape[1]] = actions
         self.actions = torch.from_numpy(padded)
 
+    @property
+    def state_tokens(self) -> torch.Tensor:
+        """(N, L) bool: which prompt tokens of each frame spell its state."""
+        from streampi.model.prompt import state_token_mask
+
+        if self._state_tokens is None:
+            self._state_tokens = torch.from_numpy(state_token_mask(self.tokens.numpy(), self._tokenizer))
+        return self._state_tokens
+
     def build(self, idx: SampleIndices, rng: np.random.Generator, rows: slice = slice(None), device: torch.device | str = "cpu",
-              augment: bool = False) -> dict[str, torch.Tensor]:
+              augment: bool = False, state_dropout: float = 0.0) -> dict[str, torch.Tensor]:
         """The batch for ``idx[rows]``; noise and time are drawn for the whole of ``idx`` from ``rng``
         first, so any split of the rows sees the same draws as the unsplit batch. ``augment``:
-        ``color_jitter`` the images (training batches only; held-out losses stay comparable)."""
+        ``color_jitter`` the images (training batches only; held-out losses stay comparable).
+        ``state_dropout``: each sample's state tokens (in all its units) are hidden with this
+        probability, so the model has to read the arms from the images (drawn after noise and time:
+        0 leaves every other draw as it was)."""
         from streampi.model.flow import sample_time
 
         c = self.config
@@ -121,6 +135,9 @@ class BatchBuilder:
         g = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
         noise = torch.randn(n, c.action_horizon, c.action_dim, generator=g)[rows]
         time = sample_time(n, g, alpha=self.time_alpha)[rows]
+        if not 0.0 <= state_dropout <= 1.0:
+            raise ValueError(f"state_dropout must be in [0, 1], got {state_dropout}")
+        hide = (torch.rand(n, generator=g) < state_dropout)[rows] if state_dropout > 0 else None
         frames = idx.frames[rows]  # (B, T)
         imgs = self.cache.gather(frames, self.cameras)  # (B, T, V, H, W, 3) uint8
         f = torch.from_numpy(frames)
@@ -132,7 +149,7 @@ class BatchBuilder:
             "image_valid": torch.ones(*frames.shape, len(self.cameras), dtype=torch.bool),
             "unit_valid": torch.from_numpy(idx.unit_valid[rows].copy()),
             "tokens": self.tokens[f],
-            "token_valid": self.token_valid[f],
+            "token_valid": self.token_valid[f] if hide is None else self.token_valid[f] & ~(hide[:, None, None] & self.state_tokens[f]),
             "actions": self.actions[torch.from_numpy(idx.actions[rows])],
             "action_valid": torch.from_numpy(idx.action_valid[rows].copy()),
             "noise": noise,

@@ -33,6 +33,9 @@ class VisionConfig:
     mlp_dim: int = 256
     heads: int = 4
     pool: int = 1  # average-pool the patch grid by this factor (1 = no pooling)
+    # add a spatial-softmax keypoint code to every output token (vision.py): where each channel peaks on the
+    # patch grid, which average pooling blurs away for small objects; off in every preset (pi0.5 has none)
+    keypoints: bool = False
 
     @property
     def grid(self) -> int:

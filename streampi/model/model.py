@@ -46,6 +46,8 @@ class StreamPI(nn.Module):
         self.time_mlp_out = nn.Linear(e.width, e.width)
         if not _on_meta(self):
             self.apply(_init)
+            if config.vision.keypoints:  # unit-scale code from the start: at 0.02 it would be lost among the features
+                nn.init.normal_(self.vision.keypoint_proj.weight, std=(2 * config.vision.width) ** -0.5)
 
     # ---- embedding -------------------------------------------------------------------------
     def embed_units(self, images: torch.Tensor, image_valid: torch.Tensor, tokens: torch.Tensor, token_valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -25,6 +25,17 @@ def discretize_state(norm_state: np.ndarray, dim: int, bins: int = 256) -> np.nd
     return (np.digitize(np.clip(s, -1.0, 1.0), edges) - 1).astype(np.int64)
 
 
+def state_token_mask(tokens: np.ndarray, tokenizer) -> np.ndarray:
+    """Where the state-bin symbols are in prompt ``tokens`` (any shape): True on the state's tokens.
+    Used to hide the state from the model (``state_dropout`` in training, ``hide_state`` in the policy)
+    by marking those tokens invalid; only the byte tokenizer spells the state with symbols of its own."""
+    offset = getattr(tokenizer, "bin_offset", None)
+    if offset is None:
+        raise ValueError(f"hiding the state needs the byte tokenizer (its state-bin symbols), not {type(tokenizer).__name__}")
+    t = np.asarray(tokens)
+    return (t >= offset) & (t < offset + 256)
+
+
 def clean_instruction(text: str) -> str:
     return text.strip().replace("_", " ").replace("\n", " ").lower()
 

@@ -3,6 +3,13 @@
 Patch embedding (a strided conv), a learned position embedding, pre-norm blocks with
 LayerNorm (eps 1e-6), biased attention and a gelu_tanh MLP, a final LayerNorm. The optional
 ``pool`` averages the patch grid (tiny/small presets) to cut tokens per view.
+
+Optional ``keypoints`` (off in every preset): a spatial softmax over the patch grid per channel gives
+the expected (x, y) at which each channel fires (Levine et al. 2016), and a linear map of those 2 * width
+numbers is added to every output token. Why: a small object (the rolling ball covers about one 8 px
+patch of 144) changes one patch token, and pooled 4x4 it changes a token by a tenth; the backbone then
+averages it with ~50 prompt tokens. Trained from scratch, such a model leaves the images' content unused
+(docs/results/rolling_ball_hidden.md); the keypoint code states where things are in a few large numbers.
 """
 from __future__ import annotations
 
@@ -43,6 +50,18 @@ class VisionTower(nn.Module):
         self.pos_embed = nn.Parameter(torch.randn(cfg.grid * cfg.grid, cfg.width) * 0.02)
         self.blocks = nn.ModuleList(ViTBlock(cfg) for _ in range(cfg.depth))
         self.norm = nn.LayerNorm(cfg.width, eps=1e-6)
+        if cfg.keypoints:
+            self.keypoint_proj = nn.Linear(2 * cfg.width, cfg.width)
+
+    def keypoints(self, x: torch.Tensor) -> torch.Tensor:
+        """Patch features (N, grid^2, D) -> (N, D, 2): where each channel fires, as the expected (x, y) in
+        [-1, 1] (left/top = -1) under its softmax over the grid."""
+        # the grid's coordinates are built here, not kept as a buffer: checkpoints load on the meta device
+        line = torch.linspace(-1, 1, self.cfg.grid, device=x.device)
+        ys, xs = torch.meshgrid(line, line, indexing="ij")
+        grid_xy = torch.stack([xs.reshape(-1), ys.reshape(-1)], dim=1)  # (grid^2, 2), row-major like the patches
+        where = x.float().softmax(dim=1)  # (N, grid^2, D)
+        return torch.einsum("npd,pc->ndc", where, grid_xy)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """images (N, 3, S, S) in [-1, 1] -> (N, tokens_per_view, width)."""
@@ -50,8 +69,9 @@ class VisionTower(nn.Module):
         for block in self.blocks:
             x = block(x)
         x = self.norm(x)
+        code = self.keypoint_proj(self.keypoints(x).flatten(1).to(x.dtype)) if self.cfg.keypoints else None  # (N, D)
         p = self.cfg.pool
         if p > 1:
             g = self.cfg.grid
             x = F.avg_pool2d(x.transpose(1, 2).reshape(-1, self.cfg.width, g, g), p).flatten(2).transpose(1, 2)
-        return x
+        return x if code is None else x + code[:, None]
