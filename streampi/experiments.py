@@ -474,6 +474,38 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
             "accuracy_by_frame": {str(f): float(np.mean(v)) for f, v in sorted(hits.items())}, "episodes": episodes}
 
 
+def image_sensitivity(model, builder, targets: np.ndarray, starts: np.ndarray, ends: np.ndarray, frames: int = 1, delta: int = 5,
+                      shift: int = 1, draws: int = 4, hide_state: bool = False, seed: int = 0) -> dict:
+    """Does the policy read its images? Chunks sampled at dataset frames ``targets`` (history every ``delta``
+    frames, clipped at ``starts``), once with each sample's own images and once with those of the sample
+    ``shift`` places on, with the same state, prompt and noise. ``ratio`` = mean |change of the chunk| /
+    mean |difference of the two samples' expert chunks| (normalized actions): about 1 for a policy whose
+    chunk follows what its images show, 0 for one that ignores them."""
+    import torch
+
+    from streampi.data.sampler import SampleIndices, action_indices, history_indices
+
+    n = len(targets)
+    hist = history_indices(targets, starts, np.full((n, frames - 1), delta, np.int64))
+    idx = SampleIndices(hist, np.ones((n, frames), bool), *action_indices(targets, ends, model.config.action_horizon),
+                        np.zeros(n, np.int64))
+    batch = builder.build(idx, np.random.default_rng(seed), state_dropout=float(hide_state))
+    other = torch.roll(torch.arange(n), -shift)
+    model.eval()
+    moved, own_spread = [], []
+    with torch.no_grad():
+        for d in range(draws):
+            noise = torch.randn(batch["actions"].shape, generator=torch.Generator().manual_seed(seed * 1000 + d))
+            args = (batch["image_valid"], batch["tokens"], batch["token_valid"], batch["unit_valid"])
+            own = model.sample_actions(batch["images"], *args, noise=noise)
+            swapped = model.sample_actions(batch["images"][other], *args, noise=noise)
+            moved.append(float((own - swapped).abs().mean()))
+            own_spread.append(float((own - own[other]).abs().mean()))
+    target_diff = float((batch["actions"] - batch["actions"][other]).abs().mean())
+    return {"samples": n, "draws": draws, "chunk_change": float(np.mean(moved)), "expert_difference": target_diff,
+            "ratio": float(np.mean(moved)) / max(target_diff, 1e-12), "chunk_spread_same_noise": float(np.mean(own_spread))}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -508,7 +540,35 @@ def main(argv: list[str] | None = None) -> int:
     sh.add_argument("--drive", default="expert", choices=["expert", "policy"], help="who moves the arms (policy: the closed loop)")
     sh.add_argument("--max-frames", type=int, default=45)
     sh.add_argument("--interval", type=int, default=5, help="frames between policy calls (= the history spacing)")
+    im = sub.add_parser("image-sensitivity", help="does the chunk change when another episode's images are shown (same state, noise)?")
+    im.add_argument("--checkpoint", required=True)
+    im.add_argument("--dataset", required=True)
+    im.add_argument("--frames", type=int, default=1)
+    im.add_argument("--at", default="9", help="frame indices within each episode, comma-separated")
+    im.add_argument("--episodes", default="0:40", help="a range a:b of episode indices")
+    im.add_argument("--hide-state", action="store_true")
     args = ap.parse_args(argv)
+    if args.cmd == "image-sensitivity":
+        import torch
+
+        from streampi import checkpoint as ckpt
+        from streampi.data.batches import BatchBuilder
+        from streampi.data.framecache import FrameCache
+        from streampi.data.lerobot import LeRobotDataset
+        from streampi.types import CAMERAS
+
+        torch.set_num_threads(1)
+        model, stats = ckpt.load(args.checkpoint)
+        ds = LeRobotDataset(args.dataset)
+        builder = BatchBuilder(ds, FrameCache.build(ds, cameras=CAMERAS[: model.config.num_views]), model.config, stats)
+        lo, hi = map(int, args.episodes.split(":"))
+        out = {"checkpoint": args.checkpoint, "frames": args.frames, "episodes": args.episodes, "hide_state": args.hide_state}
+        for f in (int(x) for x in args.at.split(",")):
+            bounds = ds.bounds[lo:hi]
+            res = image_sensitivity(model, builder, bounds[:, 0] + f, bounds[:, 0], bounds[:, 1], args.frames, hide_state=args.hide_state)
+            out[f"frame {f}"] = {k: round(v, 5) if isinstance(v, float) else v for k, v in res.items()}
+        print(json.dumps(out, indent=1))
+        return 0
     if args.cmd == "shadow-accuracy":
         import torch
 

@@ -148,3 +148,32 @@ def test_outcome_counts_summarise_any_task():
     assert fields == {"success_by_pattern": {"F-M": [0, 1], "M-F": [1, 2]}, "inserted": 2, "median_closest_cm": 0.4}
     assert text == "success by pattern: F-M 0/1, M-F 1/2; inserted 2/3; closest_cm 0.4 (median)"
     assert outcome_text({"episodes": 0, "episodes_detail": []}) == ("–", {})
+
+
+def test_image_sensitivity_is_zero_for_a_policy_that_cannot_see_and_positive_for_one_that_can(tmp_path):
+    import torch
+
+    from model_testlib import micro_config, random_model
+    from streampi.data.batches import BatchBuilder
+    from streampi.data.framecache import FrameCache
+    from streampi.data.lerobot import LeRobotDataset, LeRobotWriter
+    from streampi.experiments import image_sensitivity
+    from test_data_lerobot import SIZE, synthetic_episode
+
+    w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)
+    for i in range(4):
+        w.add_episode(synthetic_episode(12, i))
+    ds = LeRobotDataset(tmp_path / "ds")
+    cfg = micro_config()
+    sees = random_model(cfg)
+    blind = random_model(cfg)
+    with torch.no_grad():  # image tokens that are the same whatever the images: a policy that cannot see
+        blind.vision_proj.weight.zero_()
+    builder = BatchBuilder(ds, FrameCache.build(ds), cfg)
+    b = ds.bounds
+    at = b[:, 0] + np.array([3, 5, 7, 9])  # the synthetic images depend on the frame index only
+    res = {name: image_sensitivity(m, builder, at, b[:, 0], b[:, 1], frames=2, draws=2)
+           for name, m in (("sees", sees), ("blind", blind))}
+    assert res["blind"]["chunk_change"] == 0.0 and res["blind"]["ratio"] == 0.0
+    # a random model reads its images only weakly (~1e-3 of the experts' differences), but it does
+    assert res["sees"]["chunk_change"] > 1e-5 and res["sees"]["ratio"] > 1e-4 and res["sees"]["expert_difference"] > 0
