@@ -546,6 +546,7 @@ def main(argv: list[str] | None = None) -> int:
     im.add_argument("--frames", type=int, default=1)
     im.add_argument("--at", default="9", help="frame indices within each episode, comma-separated")
     im.add_argument("--episodes", default="0:40", help="a range a:b of episode indices")
+    im.add_argument("--delta", type=int, default=5, help="history spacing (frames)")
     im.add_argument("--hide-state", action="store_true")
     args = ap.parse_args(argv)
     if args.cmd == "image-sensitivity":
@@ -562,10 +563,11 @@ def main(argv: list[str] | None = None) -> int:
         ds = LeRobotDataset(args.dataset)
         builder = BatchBuilder(ds, FrameCache.build(ds, cameras=CAMERAS[: model.config.num_views]), model.config, stats)
         lo, hi = map(int, args.episodes.split(":"))
-        out = {"checkpoint": args.checkpoint, "frames": args.frames, "episodes": args.episodes, "hide_state": args.hide_state}
+        out = {"checkpoint": args.checkpoint, "frames": args.frames, "delta": args.delta, "episodes": args.episodes,
+               "hide_state": args.hide_state}
         for f in (int(x) for x in args.at.split(",")):
             bounds = ds.bounds[lo:hi]
-            res = image_sensitivity(model, builder, bounds[:, 0] + f, bounds[:, 0], bounds[:, 1], args.frames, hide_state=args.hide_state)
+            res = image_sensitivity(model, builder, bounds[:, 0] + f, bounds[:, 0], bounds[:, 1], args.frames, args.delta, hide_state=args.hide_state)
             out[f"frame {f}"] = {k: round(v, 5) if isinstance(v, float) else v for k, v in res.items()}
         print(json.dumps(out, indent=1))
         return 0
