@@ -53,6 +53,10 @@ mkdir -p "$RUNS/eval"
 DS=$RUNS/${TAG}_ds$SFX
 KP=""  # KEYPOINTS=1: the vision tower's keypoint readout (vision__keypoints); runs <prefix>ka_t1, <prefix>kb_*, cells k_*
 if [ "${KEYPOINTS:-0}" = 1 ]; then MODEL="$MODEL,vision__keypoints=true" KP=k; fi
+# STATE_DROPOUT=p: every stage after A (A2, P, B, variants, DAgger) hides each sample's state with probability p
+# (train --state-dropout; p=1: the models never see the state and evaluate without it); runs and cells get s<p>
+SP="" SD_FLAGS=""
+if [ -n "${STATE_DROPOUT:-}" ]; then SP=s$STATE_DROPOUT SD_FLAGS="--state-dropout $STATE_DROPOUT"; fi
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
@@ -72,23 +76,24 @@ check() {
 }
 check "${KP}a" "$A"
 if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one more cosine cycle) before the stages
-  A2=$RUNS/${PRE}${KP}a2_t1$SFX
-  [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A2" \
+  A2=$RUNS/${PRE}${KP}${SP}a2_t1$SFX
+  # shellcheck disable=SC2086  # $SD_FLAGS is a list of flags
+  [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SD_FLAGS --threads 2 --frames 1 --steps "$STEPS_A2" \
       --lr 5e-4 --warmup 20 --val-every 1000 --save-every 1000 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
-  check "${KP}a2" "$A2"
+  check "${KP}${SP}a2" "$A2"
   A=$A2
 fi
 
-INIT=$A B=${PRE}${KP}b C="${KP:+k_}" POOL_FLAGS=""
+INIT=$A B=${PRE}${KP}${SP}b C="${KP:+k_}${SP:+${SP}_}" POOL_FLAGS=""
 if [ "$POOL" != 4 ]; then
   POOL_FLAGS="--overrides ${MODEL/vision__pool=4/vision__pool=$POOL}"  # argparse keeps the last --overrides
-  AP=$RUNS/${PRE}${KP}ap${POOL}_t1$SFX
+  AP=$RUNS/${PRE}${KP}${SP}ap${POOL}_t1$SFX
   # shellcheck disable=SC2086  # $POOL_FLAGS is a list of flags
-  [ -f "$AP/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS --threads 2 --frames 1 \
+  [ -f "$AP/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS $SD_FLAGS --threads 2 --frames 1 \
       --steps "$STEPS_P" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume \
       --out "$AP" > "$AP.log" 2>&1
-  check "${KP}ap$POOL" "$AP"
-  INIT=$AP B=${PRE}${KP}bp$POOL C=${KP:+k_}p${POOL}_
+  check "${KP}${SP}ap$POOL" "$AP"
+  INIT=$AP B=${PRE}${KP}${SP}bp$POOL C=${KP:+k_}${SP:+${SP}_}p${POOL}_
 fi
 
 # stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done;
@@ -96,8 +101,8 @@ fi
 stage() {
   local out=$1 frames=$2 steps=$3
   shift 3
-  # shellcheck disable=SC2086  # $POOL_FLAGS is a list of flags
-  [ -f "$out/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS --threads 1 --frames "$frames" \
+  # shellcheck disable=SC2086  # $POOL_FLAGS and $SD_FLAGS are lists of flags
+  [ -f "$out/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS $SD_FLAGS --threads 1 --frames "$frames" \
       --init "$INIT/final" --steps "$steps" --lr 3e-4 --warmup 10 --val-every 500 --save-every 250 --resume "$@" \
       --out "$out" > "$out.log" 2>&1 &
 }
@@ -129,19 +134,19 @@ case " ${VARIANTS:-} " in *" nm "*) cell "${C}nmx1" "${B}_nm$SFX" 1 sliding ;; e
 PREV=$B PREV_DS=$DS
 for K in $(seq 1 "${DAGGER:-0}"); do
   [ -f "$RUNS/${PREV}_t5$SFX/final/model.safetensors" ] || { echo "DAgger round $K needs the T=5 model ${PREV}_t5$SFX" >&2; exit 1; }
-  DG=${PRE}dg$K DSK=$RUNS/${TAG}_dagger$K$SFX
+  DG=${PRE}${KP}${SP}dg$K DSK=$RUNS/${TAG}${KP}${SP}_dagger$K$SFX
   if [ ! -f "$DSK/.done" ]; then
     [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
     n=$(( $($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$PREV_DS/meta/info.json") + ${DAGGER_EPS:-120} ))
     $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes "$n" --out "$DSK" --workers 2 --resume \
         --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
-        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
+        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${KP}${SP}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
   fi
   for T in $TS; do
     INIT=$RUNS/${PREV}_t$T$SFX stage "$RUNS/${DG}_t$T$SFX" "$T" "${STEPS_D:-$STEPS_B}" --dataset "$DSK"
   done
   wait
-  for T in $TS; do cell "dg${K}_t$T" "${DG}_t$T$SFX" "$T" sliding; done
-  case " $TS " in *" 5 "*) cell "dg${K}_t5x1" "${DG}_t5$SFX" 1 sliding ;; esac
+  for T in $TS; do cell "${C}dg${K}_t$T" "${DG}_t$T$SFX" "$T" sliding; done
+  case " $TS " in *" 5 "*) cell "${C}dg${K}_t5x1" "${DG}_t5$SFX" 1 sliding ;; esac
   PREV=$DG PREV_DS=$DSK
 done

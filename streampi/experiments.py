@@ -547,7 +547,7 @@ def main(argv: list[str] | None = None) -> int:
     im.add_argument("--at", default="9", help="frame indices within each episode, comma-separated")
     im.add_argument("--episodes", default="0:40", help="a range a:b of episode indices")
     im.add_argument("--delta", type=int, default=5, help="history spacing (frames)")
-    im.add_argument("--hide-state", action="store_true")
+    im.add_argument("--hide-state", action="store_true", help="default: only for a checkpoint trained without the state")
     args = ap.parse_args(argv)
     if args.cmd == "image-sensitivity":
         import torch
@@ -558,7 +558,10 @@ def main(argv: list[str] | None = None) -> int:
         from streampi.data.lerobot import LeRobotDataset
         from streampi.types import CAMERAS
 
+        from streampi.evaluate import trained_without_state
+
         torch.set_num_threads(1)
+        args.hide_state = args.hide_state or trained_without_state(args.checkpoint)
         model, stats = ckpt.load(args.checkpoint)
         ds = LeRobotDataset(args.dataset)
         builder = BatchBuilder(ds, FrameCache.build(ds, cameras=CAMERAS[: model.config.num_views]), model.config, stats)
