@@ -47,6 +47,10 @@ ROWS = (
         "1500 steps per T; seed 0 only; T=5 run with one frame: 34 %"),
     Row("rolling ball, hidden from 0.4 s on", "rolling_ball_hidden", {1: ("h_b_t1", "h_b_t1_s1"), 3: ("h_b_t3", "h_b_t3_s1"), 5: ("h_b_t5", "h_b_t5_s1")},
         "the rolling ball's episodes and stages, no camera draws the ball after 0.4 s; ran on an AMD CPU"),
+    Row("rolling ball, hidden, keypoint readout, no state", "rolling_ball_hidden", {1: ("h_ks1b_t1",), 5: ("h_ks1b_t5",)},
+        "the row above with the vision tower's keypoint readout, then 1500 steps and stage B with the state hidden "
+        "(the policies read their images about 25 times more, still far less than the shell game's); seed 0 only; "
+        "T=3 not run"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
