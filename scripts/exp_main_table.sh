@@ -57,6 +57,12 @@ if [ "${KEYPOINTS:-0}" = 1 ]; then MODEL="$MODEL,vision__keypoints=true" KP=k; f
 # (train --state-dropout; p=1: the models never see the state and evaluate without it); runs and cells get s<p>
 SP="" SD_FLAGS=""
 if [ -n "${STATE_DROPOUT:-}" ]; then SP=s$STATE_DROPOUT SD_FLAGS="--state-dropout $STATE_DROPOUT"; fi
+# STATE_DROPOUT_A=p: the same for stage A (from scratch); runs and cells get sa<p> (session 15: with the keypoint
+# readout, only a model that never saw the state from its first step read its images much)
+SA="" SDA_FLAGS=""
+if [ -n "${STATE_DROPOUT_A:-}" ]; then SA=sa$STATE_DROPOUT_A SDA_FLAGS="--state-dropout $STATE_DROPOUT_A"; fi
+CK=${KP:+k_}${SA:+${SA}_}  # cell names: k_, sa<p>_ (then s<p>_ below)
+KP=$KP$SA  # every run name below carries the stage-A marker
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
@@ -66,7 +72,8 @@ grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.c
     || grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log"  # finished short of 240 (perturbed experts failed): go on with it
 
 A=$RUNS/${PRE}${KP}a_t1$SFX
-[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --threads 2 --frames 1 --steps "$STEPS_A" \
+# shellcheck disable=SC2086  # $SDA_FLAGS is a list of flags
+[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SDA_FLAGS --threads 2 --frames 1 --steps "$STEPS_A" \
     --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume --out "$A" > "$A.log" 2>&1
 EVAL="--task $SIM_TASK $TASK_OPTS --workers 2 --no-progress --interval 5"
 # check NAME RUN: the single-frame RUN on the selection seeds into $RUNS/eval/sel_<prefix>NAME<seed> (skipped when done)
@@ -84,7 +91,7 @@ if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one 
   A=$A2
 fi
 
-INIT=$A B=${PRE}${KP}${SP}b C="${KP:+k_}${SP:+${SP}_}" POOL_FLAGS=""
+INIT=$A B=${PRE}${KP}${SP}b C="$CK${SP:+${SP}_}" POOL_FLAGS=""
 if [ "$POOL" != 4 ]; then
   POOL_FLAGS="--overrides ${MODEL/vision__pool=4/vision__pool=$POOL}"  # argparse keeps the last --overrides
   AP=$RUNS/${PRE}${KP}${SP}ap${POOL}_t1$SFX
@@ -93,7 +100,7 @@ if [ "$POOL" != 4 ]; then
       --steps "$STEPS_P" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume \
       --out "$AP" > "$AP.log" 2>&1
   check "${KP}${SP}ap$POOL" "$AP"
-  INIT=$AP B=${PRE}${KP}${SP}bp$POOL C=${KP:+k_}${SP:+${SP}_}p${POOL}_
+  INIT=$AP B=${PRE}${KP}${SP}bp$POOL C=$CK${SP:+${SP}_}p${POOL}_
 fi
 
 # stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done;
