@@ -556,9 +556,8 @@ def main(argv: list[str] | None = None) -> int:
         from streampi.data.batches import BatchBuilder
         from streampi.data.framecache import FrameCache
         from streampi.data.lerobot import LeRobotDataset
-        from streampi.types import CAMERAS
-
         from streampi.evaluate import trained_without_state
+        from streampi.types import CAMERAS
 
         torch.set_num_threads(1)
         args.hide_state = args.hide_state or trained_without_state(args.checkpoint)
