@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from streampi.bench.report import RESULTS_DIR, format_table, machine
+from streampi.probes import image_sensitivity, open_loop_aim
 
 
 def _label(r: dict) -> str:
@@ -474,36 +475,59 @@ def shadow_accuracy(policy, seeds: range, perturb_std: float = 0.03, max_frames:
             "accuracy_by_frame": {str(f): float(np.mean(v)) for f, v in sorted(hits.items())}, "episodes": episodes}
 
 
-def image_sensitivity(model, builder, targets: np.ndarray, starts: np.ndarray, ends: np.ndarray, frames: int = 1, delta: int = 5,
-                      shift: int = 1, draws: int = 4, hide_state: bool = False, seed: int = 0) -> dict:
-    """Does the policy read its images? Chunks sampled at dataset frames ``targets`` (history every ``delta``
-    frames, clipped at ``starts``), once with each sample's own images and once with those of the sample
-    ``shift`` places on, with the same state, prompt and noise. ``ratio`` = mean |change of the chunk| /
-    mean |difference of the two samples' expert chunks| (normalized actions): about 1 for a policy whose
-    chunk follows what its images show, 0 for one that ignores them."""
+def serving_arms(dataset, episodes: range, task: str = "rolling_ball") -> list[str]:
+    """The arm that catches each recorded episode's ball (``sim.experts.arm_for`` of where it crosses the
+    arms' line), from the episode's seed: the simulator replays the launch."""
+    import sim
+    from sim.experts import arm_for
+
+    seeds = [int(dataset.episodes[e]["extra/seed"]) for e in episodes]
+    env = sim.make(task, seed=seeds[0], image_size=16)
+    try:
+        arms = []
+        for s in seeds:
+            env.reset(seed=s)
+            arms.append(arm_for(float(env.cross_pos[1])))
+    finally:
+        env.close()
+    return arms
+
+
+def _probe(args) -> dict:
+    """``image-sensitivity`` / ``open-loop-aim`` on the episodes' frames ``--at`` (one result per frame)."""
     import torch
 
-    from streampi.data.sampler import SampleIndices, action_indices, history_indices
+    from streampi import checkpoint as ckpt
+    from streampi.data.batches import BatchBuilder
+    from streampi.data.framecache import FrameCache
+    from streampi.data.lerobot import LeRobotDataset
+    from streampi.evaluate import trained_without_state
+    from streampi.types import CAMERAS
 
-    n = len(targets)
-    hist = history_indices(targets, starts, np.full((n, frames - 1), delta, np.int64))
-    idx = SampleIndices(hist, np.ones((n, frames), bool), *action_indices(targets, ends, model.config.action_horizon),
-                        np.zeros(n, np.int64))
-    batch = builder.build(idx, np.random.default_rng(seed), state_dropout=float(hide_state))
-    other = torch.roll(torch.arange(n), -shift)
-    model.eval()
-    moved, own_spread = [], []
-    with torch.no_grad():
-        for d in range(draws):
-            noise = torch.randn(batch["actions"].shape, generator=torch.Generator().manual_seed(seed * 1000 + d))
-            args = (batch["image_valid"], batch["tokens"], batch["token_valid"], batch["unit_valid"])
-            own = model.sample_actions(batch["images"], *args, noise=noise)
-            swapped = model.sample_actions(batch["images"][other], *args, noise=noise)
-            moved.append(float((own - swapped).abs().mean()))
-            own_spread.append(float((own - own[other]).abs().mean()))
-    target_diff = float((batch["actions"] - batch["actions"][other]).abs().mean())
-    return {"samples": n, "draws": draws, "chunk_change": float(np.mean(moved)), "expert_difference": target_diff,
-            "ratio": float(np.mean(moved)) / max(target_diff, 1e-12), "chunk_spread_same_noise": float(np.mean(own_spread))}
+    torch.set_num_threads(1)
+    hide = args.hide_state or trained_without_state(args.checkpoint)
+    model, stats = ckpt.load(args.checkpoint)
+    ds = LeRobotDataset(args.dataset)
+    builder = BatchBuilder(ds, FrameCache.build(ds, cameras=CAMERAS[: model.config.num_views]), model.config, stats)
+    lo, hi = map(int, args.episodes.split(":"))
+    bounds = ds.bounds[lo:hi]
+    out = {"checkpoint": args.checkpoint, "frames": args.frames, "delta": args.delta, "episodes": args.episodes, "hide_state": hide}
+    if args.cmd == "open-loop-aim":
+        from robot.kinematics import TwoArmKinematics
+
+        arms, kin = serving_arms(ds, range(lo, hi)), TwoArmKinematics()
+    for f in (int(x) for x in args.at.split(",")):
+        where = (model, builder, bounds[:, 0] + f, bounds[:, 0], bounds[:, 1])
+        if args.cmd == "open-loop-aim":
+            res = open_loop_aim(*where, arms, kin, args.frames, args.delta, draws=args.draws, hide_state=hide)
+        else:
+            res = image_sensitivity(*where, args.frames, args.delta, hide_state=hide)
+        out[f"frame {f}"] = _rounded(res)
+    return out
+
+
+def _rounded(res: dict) -> dict:
+    return {k: _rounded(v) if isinstance(v, dict) else round(v, 5) if isinstance(v, float) else v for k, v in res.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -540,38 +564,22 @@ def main(argv: list[str] | None = None) -> int:
     sh.add_argument("--drive", default="expert", choices=["expert", "policy"], help="who moves the arms (policy: the closed loop)")
     sh.add_argument("--max-frames", type=int, default=45)
     sh.add_argument("--interval", type=int, default=5, help="frames between policy calls (= the history spacing)")
-    im = sub.add_parser("image-sensitivity", help="does the chunk change when another episode's images are shown (same state, noise)?")
-    im.add_argument("--checkpoint", required=True)
-    im.add_argument("--dataset", required=True)
-    im.add_argument("--frames", type=int, default=1)
-    im.add_argument("--at", default="9", help="frame indices within each episode, comma-separated")
-    im.add_argument("--episodes", default="0:40", help="a range a:b of episode indices")
-    im.add_argument("--delta", type=int, default=5, help="history spacing (frames)")
-    im.add_argument("--hide-state", action="store_true", help="default: only for a checkpoint trained without the state")
+    probe_args = argparse.ArgumentParser(add_help=False)  # the probes' common flags (streampi/probes.py)
+    probe_args.add_argument("--checkpoint", required=True)
+    probe_args.add_argument("--dataset", required=True)
+    probe_args.add_argument("--frames", type=int, default=1)
+    probe_args.add_argument("--at", default="9", help="frame indices within each episode, comma-separated")
+    probe_args.add_argument("--episodes", default="0:40", help="a range a:b of episode indices")
+    probe_args.add_argument("--delta", type=int, default=5, help="history spacing (frames)")
+    probe_args.add_argument("--hide-state", action="store_true", help="default: only for a checkpoint trained without the state")
+    sub.add_parser("image-sensitivity", parents=[probe_args],
+                   help="does the chunk change when another episode's images are shown (same state, noise)?")
+    aim = sub.add_parser("open-loop-aim", parents=[probe_args],
+                         help="rolling ball: does the chunk's end go where the expert's goes (slope per arm)?")
+    aim.add_argument("--draws", type=int, default=2, help="noise draws averaged per sample")
     args = ap.parse_args(argv)
-    if args.cmd == "image-sensitivity":
-        import torch
-
-        from streampi import checkpoint as ckpt
-        from streampi.data.batches import BatchBuilder
-        from streampi.data.framecache import FrameCache
-        from streampi.data.lerobot import LeRobotDataset
-        from streampi.evaluate import trained_without_state
-        from streampi.types import CAMERAS
-
-        torch.set_num_threads(1)
-        args.hide_state = args.hide_state or trained_without_state(args.checkpoint)
-        model, stats = ckpt.load(args.checkpoint)
-        ds = LeRobotDataset(args.dataset)
-        builder = BatchBuilder(ds, FrameCache.build(ds, cameras=CAMERAS[: model.config.num_views]), model.config, stats)
-        lo, hi = map(int, args.episodes.split(":"))
-        out = {"checkpoint": args.checkpoint, "frames": args.frames, "delta": args.delta, "episodes": args.episodes,
-               "hide_state": args.hide_state}
-        for f in (int(x) for x in args.at.split(",")):
-            bounds = ds.bounds[lo:hi]
-            res = image_sensitivity(model, builder, bounds[:, 0] + f, bounds[:, 0], bounds[:, 1], args.frames, args.delta, hide_state=args.hide_state)
-            out[f"frame {f}"] = {k: round(v, 5) if isinstance(v, float) else v for k, v in res.items()}
-        print(json.dumps(out, indent=1))
+    if args.cmd in ("image-sensitivity", "open-loop-aim"):
+        print(json.dumps(_probe(args), indent=1))
         return 0
     if args.cmd == "shadow-accuracy":
         import torch

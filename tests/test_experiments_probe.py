@@ -1,5 +1,6 @@
-"""The shell-game memory probe's scoring: nearest expert reference per (swaps, offset)."""
+"""Experiment probes: the shell-game memory probe's scoring, outcome splits, image sensitivity and open-loop aim."""
 import numpy as np
+import pytest
 
 from streampi.experiments import nearest_reference_hits
 
@@ -157,7 +158,7 @@ def test_image_sensitivity_is_zero_for_a_policy_that_cannot_see_and_positive_for
     from streampi.data.batches import BatchBuilder
     from streampi.data.framecache import FrameCache
     from streampi.data.lerobot import LeRobotDataset, LeRobotWriter
-    from streampi.experiments import image_sensitivity
+    from streampi.probes import image_sensitivity
     from test_data_lerobot import SIZE, synthetic_episode
 
     w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)
@@ -177,3 +178,74 @@ def test_image_sensitivity_is_zero_for_a_policy_that_cannot_see_and_positive_for
     assert res["blind"]["chunk_change"] == 0.0 and res["blind"]["ratio"] == 0.0
     # a random model reads its images only weakly (~1e-3 of the experts' differences), but it does
     assert res["sees"]["chunk_change"] > 1e-5 and res["sees"]["ratio"] > 1e-4 and res["sees"]["expert_difference"] > 0
+
+
+class _FixedChunks:
+    """A stand-in policy whose sampled chunk is given: ``chunks`` (B, H, A) whatever the inputs."""
+
+    def __init__(self, config, chunks):
+        self.config, self.chunks = config, chunks
+
+    def eval(self):
+        return self
+
+    def sample_actions(self, images, *inputs, noise=None):
+        return self.chunks + 0 * noise
+
+
+def test_open_loop_aim_slope_is_one_for_the_experts_chunks_and_zero_for_a_fixed_one(tmp_path):
+    import torch
+
+    from model_testlib import micro_config
+    from robot.kinematics import TwoArmKinematics
+    from streampi.data.batches import BatchBuilder
+    from streampi.data.framecache import FrameCache
+    from streampi.data.lerobot import LeRobotDataset, LeRobotWriter
+    from streampi.probes import fixed_interval_batch, open_loop_aim
+    from test_data_lerobot import SIZE, synthetic_episode
+
+    w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)
+    for i in range(8):
+        ep = synthetic_episode(14, i)
+        ep.action[:] = 0.3 * ep.action  # joint angles within reach, so the grasp points spread sideways
+        w.add_episode(ep)
+    ds = LeRobotDataset(tmp_path / "ds")
+    cfg = micro_config()
+    builder = BatchBuilder(ds, FrameCache.build(ds), cfg)
+    b = ds.bounds
+    at = b[:, 0] + 4
+    arms = ["left", "right"] * 4
+    kin = TwoArmKinematics()
+    expert = fixed_interval_batch(_FixedChunks(cfg, None), builder, at, b[:, 0], b[:, 1], 2, 3, hide_state=False)["actions"]
+    copy = open_loop_aim(_FixedChunks(cfg, expert), builder, at, b[:, 0], b[:, 1], arms, kin, frames=2, delta=3)
+    assert set(copy) == {"left", "right"}
+    for arm in ("left", "right"):
+        assert copy[arm]["samples"] == 4
+        assert copy[arm]["slope"] == pytest.approx(1.0, abs=1e-4) and copy[arm]["corr"] == pytest.approx(1.0, abs=1e-4)
+        assert copy[arm]["median_error_cm"] < 1e-3 and copy[arm]["noise_spread_cm"] < 1e-3
+    fixed = open_loop_aim(_FixedChunks(cfg, torch.zeros_like(expert)), builder, at, b[:, 0], b[:, 1], arms, kin, frames=2, delta=3)
+    for arm in ("left", "right"):
+        assert fixed[arm]["slope"] == pytest.approx(0.0, abs=1e-6) and np.isnan(fixed[arm]["corr"])
+        assert fixed[arm]["median_error_cm"] > 0.5
+
+
+def test_serving_arms_replays_each_episodes_launch(tmp_path):
+    import sim
+    from sim.experts import arm_for
+    from streampi.data.lerobot import LeRobotDataset, LeRobotWriter
+    from streampi.experiments import serving_arms
+    from test_data_lerobot import SIZE, synthetic_episode
+
+    seeds = [100000, 100001, 100002]
+    w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)
+    for s in seeds:
+        w.add_episode(synthetic_episode(6, s))
+    env = sim.make("rolling_ball", seed=seeds[0], image_size=16)
+    try:
+        expected = []
+        for s in seeds:
+            env.reset(seed=s)
+            expected.append(arm_for(float(env.cross_pos[1])))
+    finally:
+        env.close()
+    assert serving_arms(LeRobotDataset(tmp_path / "ds"), range(3)) == expected
