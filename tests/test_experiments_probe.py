@@ -230,22 +230,22 @@ def test_open_loop_aim_slope_is_one_for_the_experts_chunks_and_zero_for_a_fixed_
 
 
 def test_serving_arms_replays_each_episodes_launch(tmp_path):
+    """The arm comes from the episode's seed: the simulator's own outcome says where that ball crosses."""
     import sim
-    from sim.experts import arm_for
     from streampi.data.lerobot import LeRobotDataset, LeRobotWriter
     from streampi.experiments import serving_arms
     from test_data_lerobot import SIZE, synthetic_episode
 
-    seeds = [100000, 100001, 100002]
+    seeds = [100000, 100001, 100002, 100003]
     w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)
-    for s in seeds:
+    for s in reversed(seeds):  # episode i holds seed seeds[3 - i]: the order must come from the data
         w.add_episode(synthetic_episode(6, s))
+    arms = serving_arms(LeRobotDataset(tmp_path / "ds"), range(4))
     env = sim.make("rolling_ball", seed=seeds[0], image_size=16)
     try:
-        expected = []
-        for s in seeds:
+        for s, arm in zip(reversed(seeds), arms):
             env.reset(seed=s)
-            expected.append(arm_for(float(env.cross_pos[1])))
+            cross_y_m = env.outcome()["cross_y_cm"] / 100
+            assert arm == ("left" if cross_y_m > 0.03 else "right"), (s, cross_y_m, arm)  # the left arm serves y > 3 cm
     finally:
         env.close()
-    assert serving_arms(LeRobotDataset(tmp_path / "ds"), range(3)) == expected
