@@ -11,7 +11,7 @@ patch of 144) changes one patch token, and pooled 4x4 it changes a token by a te
 averages it with ~50 prompt tokens. Trained from scratch with the state in its prompt, such a model leaves
 the images' content unused; the keypoint code states where things are in a few large numbers, and with the
 state hidden from the first step (train --state-dropout 1) the hidden ball's model can read its images:
-one training run of three did (docs/results/rolling_ball_hidden.md).
+one training run of five did (docs/results/rolling_ball_hidden.md).
 """
 from __future__ import annotations
 
