@@ -254,6 +254,10 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
         label = _label(r)
         per_swap = [f"{100 * r['by_swaps'][k]['rate']:.0f} % ({r['by_swaps'][k]['episodes']})" if k in r["by_swaps"] else "–" for k in swap_keys]
         outcome, outcome_fields = outcome_text(r)
+        detail = r.get("episodes_detail") or []
+        if len(detail) == r["episodes"] and all("seed" in e and "success" in e for e in detail):
+            # per-seed outcomes in seed order, so that cells on the same seeds can be paired (main_table.paired)
+            outcome_fields["outcomes"] = "".join("1" if e["success"] else "0" for e in sorted(detail, key=lambda e: e["seed"]))
         rows.append([label, f"{r['successes']}/{r['episodes']}", f"{100 * r['success_rate']:.1f} %", f"{100 * lo:.0f}–{100 * hi:.0f} %", *per_swap,
                      outcome, f"{1000 * r['mean_policy_step_s']:.0f} ms"])
         cells.append({"label": label, "command": r.get("command"), "successes": r["successes"], "episodes": r["episodes"],

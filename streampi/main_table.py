@@ -97,7 +97,8 @@ def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict
         for frames, runs in row.runs.items():
             found = [find_cell(cells, run, frames, row.delta) for run in runs]
             entry["by_T"][str(frames)] = [None if c is None else {"run": run, "successes": c["successes"], "episodes": c["episodes"],
-                                                                  "wilson95": c["wilson95"]}
+                                                                  "wilson95": c["wilson95"], "seeds": c["seeds"],
+                                                                  **({"outcomes": c["outcomes"]} if "outcomes" in c else {})}
                                           for run, c in zip(runs, found)]
         out.append(entry)
     return {"rows": out}
@@ -112,6 +113,24 @@ def _rate(cells: list[dict | None]) -> tuple[str, float | None]:
     return text, mean
 
 
+def paired(a: dict | None, b: dict | None) -> tuple[int, int] | None:
+    """(episodes a won and b lost, the reverse) for two cells on the same seeds with per-seed outcomes; else None.
+    Cells of one task share their evaluation episodes, so the discordant pairs are what tells two policies apart."""
+    if not a or not b or "outcomes" not in a or "outcomes" not in b or a.get("seeds") != b.get("seeds"):
+        return None
+    wins = sum(x == "1" and y == "0" for x, y in zip(a["outcomes"], b["outcomes"]))
+    losses = sum(x == "0" and y == "1" for x, y in zip(a["outcomes"], b["outcomes"]))
+    return wins, losses
+
+
+def _paired_text(by_T: dict) -> str:
+    """"; paired 21:13 / 9:7": per training seed, the episodes T=5 won and lost against T=1 on the same seeds."""
+    pairs = [paired(a, b) for a, b in zip(by_T.get("5", []), by_T.get("1", []))]
+    if not any(pairs):
+        return ""
+    return "; paired " + " / ".join(f"{p[0]}:{p[1]}" if p else "–" for p in pairs)
+
+
 def markdown(table: dict) -> str:
     header = ["task", "T=1 (single frame)", "T=3", "T=5", "T=5 − T=1 (mean, percentage points)", "episodes", "setup"]
     lines = []
@@ -122,6 +141,7 @@ def markdown(table: dict) -> str:
             continue
         texts, means = zip(*(_rate(e["by_T"].get(str(t), [])) for t in (1, 3, 5)))
         gap = f"{100 * (means[2] - means[0]):+.0f} pp" if means[0] is not None and means[2] is not None else "–"
+        gap += _paired_text(e["by_T"])
         eps = {c["episodes"] for cs in e["by_T"].values() for c in cs if c}
         lines.append([link, *texts, gap, "/".join(str(n) for n in sorted(eps)) or "–", e["setup"]])
     return format_table(header, lines)
@@ -135,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     md = markdown(table)
     intro = ("# Main table\n\nSuccess rate per task, single-frame baseline (T=1) vs StreamPI (T=3, T=5), trained on the same "
              "data for the same steps; each cell gives training seed 0 / seed 1 on the same evaluation seeds (100000..). "
+             "Where the task's page has per-episode outcomes, the gap adds the paired count per training seed: episodes "
+             "T=5 succeeded in and T=1 failed, and the reverse (the rest agree). "
              "Made by `python -m streampi.main_table` from the per-task results linked in the first column, which give "
              "the commands, wall times and the ablations. All of it ran on a 2-core CPU machine (no GPU).\n\n")
     (args.results_dir / "main_table.md").write_text(intro + md + "\n")

@@ -47,6 +47,7 @@ def test_report_writes_table_json_and_plot(tmp_path, cells):
     assert text.count("streampi eval --checkpoint") == cells  # one command line per cell
     doc = json.loads(out.joinpath("demo.json").read_text())
     assert len(doc["cells"]) == cells and doc["cells"][0]["seeds"] == [100000, 100003]
+    assert "outcomes" not in doc["cells"][0]  # these episodes do not say their seed: nothing to pair by
     assert [t["train_wall_s"] for t in doc["training"]] == [12.5, 12.5]
     assert out.joinpath("demo.png").stat().st_size > 10_000
 
@@ -68,6 +69,7 @@ def test_report_outcome_column_for_the_rolling_bottle(tmp_path):
     cell = json.loads(out.joinpath("rb.json").read_text())["cells"][0]
     assert (cell["touched"], cell["raised_1cm"], cell["median_closest_cm"]) == (3, 2, 4.0)
     assert cell["short_roll"] == [1, 2] and cell["long_roll"] == [0, 2]
+    assert cell["outcomes"] == "1000"  # per seed, in seed order: main_table pairs cells by it
 
 
 def test_roll_lengths_match_what_the_episode_stores():

@@ -44,3 +44,17 @@ def test_table_rows_gap_and_missing_task(tmp_path):
     md = markdown(table)
     assert "| [task a](task_a.md) | 30 / 20 % | – | 50 / 40 % | +20 pp | 100 | front camera |" in md
     assert "| task b | not run: too hard |" in md
+
+
+def test_paired_counts_the_discordant_episodes_of_cells_on_the_same_seeds(tmp_path):
+    from streampi.main_table import paired
+
+    t5 = {**_cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5", 3, n=5), "outcomes": "11010"}
+    t1 = {**_cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5", 2, n=5), "outcomes": "01011"}
+    assert paired(t5, t1) == (1, 1) and paired(t1, t5) == (1, 1)
+    assert paired(t5, {**t1, "outcomes": "00000"}) == (3, 0)
+    assert paired(t5, {**t1, "seeds": [200000, 200004]}) is None  # other episodes: nothing to pair
+    assert paired(t5, _cell("b_t1: ...", 2, n=5)) is None  # a cell without per-episode outcomes
+    (tmp_path / "task_a.json").write_text(json.dumps({"cells": [t5, t1]}))
+    md = markdown(build(tmp_path, (Row("task a", "task_a", {1: ("b_t1",), 5: ("b_t5",)}),)))
+    assert "| [task a](task_a.md) | 40 % | – | 60 % | +20 pp; paired 1:1 | 5 |" in md
