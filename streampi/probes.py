@@ -32,6 +32,11 @@ def _inputs(batch: dict) -> tuple:
     return batch["image_valid"], batch["tokens"], batch["token_valid"], batch["unit_valid"]
 
 
+def _noise(batch: dict, seed: int, draw: int) -> torch.Tensor:
+    """The flow's starting noise of one draw, the same for every probe and comparison at that seed."""
+    return torch.randn(batch["actions"].shape, generator=torch.Generator().manual_seed(seed * 1000 + draw))
+
+
 def image_sensitivity(model, builder, targets: np.ndarray, starts: np.ndarray, ends: np.ndarray, frames: int = 1, delta: int = 5,
                       shift: int = 1, draws: int = 4, hide_state: bool = False, seed: int = 0) -> dict:
     """Chunks sampled once with each sample's own images and once with those of the sample ``shift``
@@ -44,7 +49,7 @@ def image_sensitivity(model, builder, targets: np.ndarray, starts: np.ndarray, e
     moved, own_spread = [], []
     with torch.no_grad():
         for d in range(draws):
-            noise = torch.randn(batch["actions"].shape, generator=torch.Generator().manual_seed(seed * 1000 + d))
+            noise = _noise(batch, seed, d)
             own = model.sample_actions(batch["images"], *_inputs(batch), noise=noise)
             swapped = model.sample_actions(batch["images"][other], *_inputs(batch), noise=noise)
             moved.append(float((own - swapped).abs().mean()))
@@ -87,8 +92,7 @@ def open_loop_aim(model, builder, targets: np.ndarray, starts: np.ndarray, ends:
     drawn = []
     with torch.no_grad():
         for d in range(draws):
-            noise = torch.randn(batch["actions"].shape, generator=torch.Generator().manual_seed(seed * 1000 + d))
-            chunk = model.sample_actions(batch["images"], *_inputs(batch), noise=noise).numpy()
+            chunk = model.sample_actions(batch["images"], *_inputs(batch), noise=_noise(batch, seed, d)).numpy()
             drawn.append(grasp_y(chunk[rows, last]))
     policy_y = np.mean(drawn, 0)
     spread = np.std(drawn, 0)
