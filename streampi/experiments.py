@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from streampi.bench.report import RESULTS_DIR, format_table, machine
-from streampi.probes import image_sensitivity, open_loop_aim
+from streampi.probes import fixed_interval_indices, image_sensitivity, open_loop_aim
 
 
 def _label(r: dict) -> str:
@@ -335,7 +335,6 @@ def _decision_batch(model, stats, dataset: str, frames: int, episodes: list[int]
     from streampi.data.batches import BatchBuilder
     from streampi.data.framecache import FrameCache
     from streampi.data.lerobot import LeRobotDataset
-    from streampi.data.sampler import SampleIndices, action_indices, history_indices
     from streampi.types import CAMERAS
 
     ds = LeRobotDataset(dataset)
@@ -353,10 +352,7 @@ def _decision_batch(model, stats, dataset: str, frames: int, episodes: list[int]
             meta.append({"episode": int(e), "swaps": int(ep["extra/swaps"]), "offset": int(o),
                          "final_slot": "LMR".index(ep["extra/pattern"][-1])})
     t, st, en = (np.asarray(x, np.int64) for x in (targets, starts, ends))
-    idx_frames = history_indices(t, st, np.full((len(t), frames - 1), delta, np.int64))
-    acts, valid = action_indices(t, en, model.config.action_horizon)
-    idx = SampleIndices(idx_frames, np.ones((len(t), frames), bool), acts, valid, np.zeros(len(t), np.int64))
-    return builder, idx, meta
+    return builder, fixed_interval_indices(t, st, en, frames, delta, model.config.action_horizon), meta
 
 
 def decision_loss(checkpoint: str, dataset: str, frames: int, episodes: list[int], offsets: range = range(0, 12),

@@ -18,13 +18,19 @@ import torch
 from streampi.data.sampler import SampleIndices, action_indices, history_indices
 
 
-def fixed_interval_batch(model, builder, targets: np.ndarray, starts: np.ndarray, ends: np.ndarray, frames: int, delta: int,
-                         hide_state: bool, seed: int = 0) -> dict[str, torch.Tensor]:
-    """The batch at ``targets``: ``frames`` units ``delta`` frames apart, the state hidden in every sample or none."""
+def fixed_interval_indices(targets: np.ndarray, starts: np.ndarray, ends: np.ndarray, frames: int, delta: int,
+                           horizon: int) -> SampleIndices:
+    """Samples at ``targets``: ``frames`` units ``delta`` frames apart (clipped at ``starts``), every unit
+    visible, ``horizon`` actions padded past ``ends``."""
     n = len(targets)
     hist = history_indices(targets, starts, np.full((n, frames - 1), delta, np.int64))
-    idx = SampleIndices(hist, np.ones((n, frames), bool), *action_indices(targets, ends, model.config.action_horizon),
-                        np.zeros(n, np.int64))
+    return SampleIndices(hist, np.ones((n, frames), bool), *action_indices(targets, ends, horizon), np.zeros(n, np.int64))
+
+
+def fixed_interval_batch(model, builder, targets: np.ndarray, starts: np.ndarray, ends: np.ndarray, frames: int, delta: int,
+                         hide_state: bool, seed: int = 0) -> dict[str, torch.Tensor]:
+    """The batch at ``targets`` (``fixed_interval_indices``), the state hidden in every sample or none."""
+    idx = fixed_interval_indices(targets, starts, ends, frames, delta, model.config.action_horizon)
     return builder.build(idx, np.random.default_rng(seed), state_dropout=float(hide_state))
 
 
