@@ -61,8 +61,12 @@ if [ -n "${STATE_DROPOUT:-}" ]; then SP=s$STATE_DROPOUT SD_FLAGS="--state-dropou
 # readout, only a model that never saw the state from its first step read its images much)
 SA="" SDA_FLAGS=""
 if [ -n "${STATE_DROPOUT_A:-}" ]; then SA=sa$STATE_DROPOUT_A SDA_FLAGS="--state-dropout $STATE_DROPOUT_A"; fi
-CK=${KP:+k_}${SA:+${SA}_}  # cell names: k_, sa<p>_ (then s<p>_ below)
-KP=$KP$SA  # every run name below carries the stage-A marker
+# FOCUS_A=a:b:w: stage A draws targets at frame a..b-1 of their episode w times as often (train --focus); runs and
+# cells get f (session 17: the hidden ball is in sight only in frames 0..11, a sixth of each 75-frame episode)
+FA="" FA_FLAGS=""
+if [ -n "${FOCUS_A:-}" ]; then FA=f FA_FLAGS="--focus $FOCUS_A"; fi
+CK=${KP:+k_}${SA:+${SA}_}${FA:+f_}  # cell names: k_, sa<p>_, f_ (then s<p>_ below)
+KP=$KP$SA$FA  # every run name below carries the stage-A markers
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
@@ -72,8 +76,8 @@ grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.c
     || grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log"  # finished short of 240 (perturbed experts failed): go on with it
 
 A=$RUNS/${PRE}${KP}a_t1$SFX
-# shellcheck disable=SC2086  # $SDA_FLAGS is a list of flags
-[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SDA_FLAGS --threads 2 --frames 1 --steps "$STEPS_A" \
+# shellcheck disable=SC2086  # $SDA_FLAGS and $FA_FLAGS are lists of flags
+[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SDA_FLAGS $FA_FLAGS --threads 2 --frames 1 --steps "$STEPS_A" \
     --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume --out "$A" > "$A.log" 2>&1
 EVAL="--task $SIM_TASK $TASK_OPTS --workers 2 --no-progress --interval 5"
 # check NAME RUN: the single-frame RUN on the selection seeds into $RUNS/eval/sel_<prefix>NAME<seed> (skipped when done)
