@@ -65,8 +65,15 @@ if [ -n "${STATE_DROPOUT_A:-}" ]; then SA=sa$STATE_DROPOUT_A SDA_FLAGS="--state-
 # cells get f (session 17: the hidden ball is in sight only in frames 0..11, a sixth of each 75-frame episode)
 FA="" FA_FLAGS=""
 if [ -n "${FOCUS_A:-}" ]; then FA=f FA_FLAGS="--focus $FOCUS_A"; fi
-CK=${KP:+k_}${SA:+${SA}_}${FA:+f_}  # cell names: k_, sa<p>_, f_ (then s<p>_ below)
-KP=$KP$SA$FA  # every run name below carries the stage-A markers
+# SCREEN_A="s1 s2 ...": stage A is first trained with each of these training seeds for $SCREEN_STEPS steps (default
+# 1000) of its $STEPS_A-step schedule, two at a time on one thread each (runs <A>_i<s>); the candidate whose chunks
+# change most when another episode's images are shown (python -m streampi.experiments pick-looking: image sensitivity
+# at frames $SCREEN_AT, default 3,9, of training episodes 0..39; no evaluation seed) is copied to A and trained on to
+# $STEPS_A; runs and cells get x (session 17: whether a stage A reads the ball is an accident of its initialization)
+SX=""
+if [ -n "${SCREEN_A:-}" ]; then SX=x; fi
+CK=${KP:+k_}${SA:+${SA}_}${FA:+f_}${SX:+x_}  # cell names: k_, sa<p>_, f_, x_ (then s<p>_ below)
+KP=$KP$SA$FA$SX  # every run name below carries the stage-A markers
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
@@ -76,9 +83,26 @@ grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log" 2>/dev/null || $PY -m streampi.c
     || grep -q "'wall_s'" "$RUNS/${PRE}record$SFX.log"  # finished short of 240 (perturbed experts failed): go on with it
 
 A=$RUNS/${PRE}${KP}a_t1$SFX
-# shellcheck disable=SC2086  # $SDA_FLAGS and $FA_FLAGS are lists of flags
-[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SDA_FLAGS $FA_FLAGS --threads 2 --frames 1 --steps "$STEPS_A" \
-    --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume --out "$A" > "$A.log" 2>&1
+A_FLAGS="$BASE $SDA_FLAGS $FA_FLAGS --frames 1 --steps $STEPS_A --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume"
+if [ -n "$SX" ] && [ ! -f "$A/final/model.safetensors" ]; then
+  CANDS=""
+  for s in $SCREEN_A; do
+    if [ "$(jobs -rp | wc -l)" -ge 2 ]; then wait -n; fi
+    # shellcheck disable=SC2086  # $A_FLAGS is a list of flags; a later --seed overrides $BASE's
+    $PY -m streampi.cli train $A_FLAGS --seed "$s" --threads 1 --stop-at "${SCREEN_STEPS:-1000}" --out "${A}_i$s" > "${A}_i$s.log" 2>&1 &
+    CANDS="$CANDS ${A}_i$s/last"
+  done
+  wait
+  # shellcheck disable=SC2086  # $CANDS is a list of paths
+  [ -s "$A.pick.json" ] || { $PY -m streampi.experiments pick-looking --candidates $CANDS --dataset "$DS" --at "${SCREEN_AT:-3,9}" \
+      > "$A.pick.json.partial" && mv "$A.pick.json.partial" "$A.pick.json"; }
+  [ -d "$A" ] || cp -r "$(dirname "$($PY -c "import json, sys; print(json.load(open(sys.argv[1]))['chosen'])" "$A.pick.json")")" "$A"
+fi
+# a screened A goes on with its candidate's training seed (the sampler's draws depend on it)
+SEED_A=$SEED
+[ -f "$A/last/config.json" ] && SEED_A=$($PY -c "import json, sys; print(json.load(open(sys.argv[1]))['extra']['train']['seed'])" "$A/last/config.json")
+# shellcheck disable=SC2086  # $A_FLAGS is a list of flags
+[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $A_FLAGS --seed "$SEED_A" --threads 2 --out "$A" > "$A.log" 2>&1
 EVAL="--task $SIM_TASK $TASK_OPTS --workers 2 --no-progress --interval 5"
 # check NAME RUN: the single-frame RUN on the selection seeds into $RUNS/eval/sel_<prefix>NAME<seed> (skipped when done)
 check() {

@@ -493,7 +493,7 @@ def serving_arms(dataset, episodes: range, task: str = "rolling_ball") -> list[s
     return arms
 
 
-def _probe(args) -> dict:
+def _probe(args, rounded: bool = True) -> dict:
     """``image-sensitivity`` / ``open-loop-aim`` on the episodes' frames ``--at`` (one result per frame)."""
     import torch
 
@@ -522,8 +522,25 @@ def _probe(args) -> dict:
             res = open_loop_aim(*where, arms, kin, args.frames, args.delta, draws=args.draws, hide_state=hide)
         else:
             res = image_sensitivity(*where, args.frames, args.delta, hide_state=hide)
-        out[f"frame {f}"] = _rounded(res)
+        out[f"frame {f}"] = _rounded(res) if rounded else res
     return out
+
+
+def pick_looking(args) -> dict:
+    """``image-sensitivity`` of each of ``args.candidates`` at the frames ``--at``; the chosen one has the largest
+    mean ratio. Stage-A candidates that differ only in their initialization reach about the same held-out loss
+    whether or not they read the object the task is about (docs/results/rolling_ball_hidden.md); this measures it
+    on training episodes, so the choice looks at no evaluation seed."""
+    rows = []
+    for checkpoint in args.candidates:
+        res = _probe(argparse.Namespace(**{**vars(args), "cmd": "image-sensitivity", "checkpoint": checkpoint}), rounded=False)
+        ratios = {k: v["ratio"] for k, v in res.items() if k.startswith("frame ")}
+        rows.append({"checkpoint": checkpoint, "hide_state": res["hide_state"], **ratios,
+                     "mean_ratio": sum(ratios.values()) / len(ratios)})
+    best = max(rows, key=lambda r: r["mean_ratio"])
+    rows = [{k: float(f"{v:.4g}") if isinstance(v, float) else v for k, v in r.items()} for r in rows]
+    return {"dataset": args.dataset, "at": args.at, "episodes": args.episodes, "frames": args.frames, "candidates": rows,
+            "chosen": best["checkpoint"]}
 
 
 def _rounded(res: dict) -> dict:
@@ -577,9 +594,16 @@ def main(argv: list[str] | None = None) -> int:
     aim = sub.add_parser("open-loop-aim", parents=[probe_args],
                          help="rolling ball: does the chunk's end go where the expert's goes (slope per arm)?")
     aim.add_argument("--draws", type=int, default=2, help="noise draws averaged per sample")
+    pick = sub.add_parser("pick-looking", parents=[probe_args], conflict_handler="resolve",
+                          help="the checkpoint among --candidates whose chunks change most with the images (image-sensitivity)")
+    pick.add_argument("--checkpoint", help=argparse.SUPPRESS)  # the probes' one checkpoint: here --candidates
+    pick.add_argument("--candidates", nargs="+", required=True)
     args = ap.parse_args(argv)
     if args.cmd in ("image-sensitivity", "open-loop-aim"):
         print(json.dumps(_probe(args), indent=1))
+        return 0
+    if args.cmd == "pick-looking":
+        print(json.dumps(pick_looking(args), indent=1))
         return 0
     if args.cmd == "shadow-accuracy":
         import torch

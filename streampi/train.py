@@ -56,6 +56,9 @@ class TrainConfig:
     val_episodes: int = 0  # held out from the end of the (filtered) episode list
     seed: int = 0
     save_every: int = 500
+    # end this call after this many steps of the ``steps``-step schedule (0: all of it); ``last`` is saved there and
+    # ``--resume`` goes on as if it had never stopped (how a screen trains several stage-A candidates a little first)
+    stop_at: int = 0
     log_every: int = 10
     val_every: int = 250
     init: str | None = None
@@ -140,7 +143,7 @@ def _save(out: Path, model, norm_stats, optimizer, step: int, cfg: TrainConfig, 
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Path:
-    """Run training; returns the final checkpoint directory ``<out>/final``."""
+    """Run training; returns the final checkpoint directory ``<out>/final`` (``<out>/last`` after ``stop_at``)."""
     torch.set_num_threads(cfg.threads)
     dist = Dist()
     device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu")
@@ -207,9 +210,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         from tqdm import tqdm
 
         bar = tqdm(total=cfg.steps, initial=start_step, desc=f"train T={cfg.frames}", unit="step", dynamic_ncols=True)
+    if not 0 <= cfg.stop_at <= cfg.steps:
+        raise ValueError(f"stop_at {cfg.stop_at} is outside 0..steps ({cfg.steps})")
+    stop = cfg.stop_at or cfg.steps
     t0 = time.time()
     step = start_step
-    for step in range(start_step, cfg.steps):
+    for step in range(start_step, stop):
         rng = np.random.default_rng([cfg.seed, step])
         idx = sampler.sample(rng, cfg.batch_size)
         batch = builder.build(idx, rng, rows=mine, device=device, augment=cfg.augment, state_dropout=cfg.state_dropout)
@@ -241,16 +247,19 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
                 bar.update(1)
             if (step + 1) % cfg.save_every == 0 and step + 1 < cfg.steps:
                 _save(out / "last", model, norm_stats, optimizer, step + 1, cfg, extra)
+    stopped_early = stop < cfg.steps
     if dist.main:
         extra["train_wall_s"] = round(time.time() - t0, 1)
-        _save(out / "last", model, norm_stats, optimizer, cfg.steps, cfg, extra)
-        _save(out / "final", model, norm_stats, optimizer, cfg.steps, cfg, extra)
+        if start_step < stop:  # a call with nothing left to train leaves ``last`` as it is
+            _save(out / "last", model, norm_stats, optimizer, stop, cfg, extra)
+        if not stopped_early:
+            _save(out / "final", model, norm_stats, optimizer, cfg.steps, cfg, extra)
         if bar is not None:
             bar.close()
         log.close()
     dist.barrier()
     dist.close()
-    return out / "final"
+    return out / ("last" if stopped_early else "final")
 
 
 @torch.no_grad()

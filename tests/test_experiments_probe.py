@@ -249,3 +249,38 @@ def test_serving_arms_replays_each_episodes_launch(tmp_path):
             assert arm == ("left" if cross_y_m > 0.03 else "right"), (s, cross_y_m, arm)  # the left arm serves y > 3 cm
     finally:
         env.close()
+
+
+def test_pick_looking_chooses_the_candidate_that_reads_its_images(tmp_path, capsys):
+    import json
+
+    import torch
+
+    from model_testlib import micro_config, random_model
+    from streampi import checkpoint, experiments
+    from streampi.data.batches import BatchBuilder
+    from streampi.data.framecache import FrameCache
+    from streampi.data.lerobot import LeRobotDataset, LeRobotWriter
+    from test_data_lerobot import SIZE, synthetic_episode
+
+    w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)
+    for i in range(4):
+        ep = synthetic_episode(12, i)
+        for cam in ep.images:  # the probe compares episodes at the same frame: make their images differ
+            ep.images[cam] = np.roll(ep.images[cam], 7 * i, axis=2)
+        w.add_episode(ep)
+    ds = LeRobotDataset(tmp_path / "ds")
+    cfg = micro_config()
+    stats = BatchBuilder(ds, FrameCache.build(ds), cfg).norm_stats
+    sees, blind = random_model(cfg), random_model(cfg)
+    with torch.no_grad():
+        blind.vision_proj.weight.zero_()
+    paths = [str(checkpoint.save(tmp_path / name, m, stats)) for name, m in (("blind", blind), ("sees", sees))]
+    assert experiments.main(["pick-looking", "--candidates", *paths, "--dataset", str(tmp_path / "ds"), "--at", "3,5",
+                             "--episodes", "0:4", "--frames", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [c["checkpoint"] for c in out["candidates"]] == paths and out["chosen"] == paths[1]
+    blind_row, sees_row = out["candidates"]
+    assert blind_row["frame 3"] == blind_row["frame 5"] == blind_row["mean_ratio"] == 0.0
+    assert sees_row["mean_ratio"] > 0
+    assert sees_row["mean_ratio"] == pytest.approx((sees_row["frame 3"] + sees_row["frame 5"]) / 2, rel=1e-3)

@@ -94,6 +94,23 @@ def test_train_resume_and_init(dataset, tmp_path):
         main(_args(dataset, tmp_path / "g", 1, "--init", str(tmp_path / "e/final"), "--overrides", MICRO + ",backbone__mlp_dim=48"))
 
 
+def test_stop_at_ends_early_on_the_full_schedule_and_resume_finishes_it(dataset, tmp_path):
+    main(_args(dataset, tmp_path / "a", 6, "--warmup", "2"))
+    main(_args(dataset, tmp_path / "b", 6, "--warmup", "2", "--stop-at", "4"))
+    assert not (tmp_path / "b/final").exists()
+    assert torch.load(tmp_path / "b/last/train_state.pt", weights_only=False)["step"] == 4
+    main(_args(dataset, tmp_path / "b", 6, "--warmup", "2", "--resume"))
+    a, b = load_file(tmp_path / "a/final/model.safetensors"), load_file(tmp_path / "b/final/model.safetensors")
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6)
+    lrs = [[json.loads(l)["lr"] for l in (tmp_path / run / "train_log.jsonl").read_text().splitlines()] for run in ("a", "b")]
+    assert lrs[0] == lrs[1]
+    six, four = (TrainConfig(dataset="x", out="y", steps=n, warmup=2, lr=3e-4) for n in (6, 4))
+    assert lrs[1][3] == pytest.approx(lr_at(3, six)) and lr_at(3, six) != pytest.approx(lr_at(3, four))  # not a 4-step run
+    with pytest.raises(ValueError, match="stop_at"):
+        main(_args(dataset, tmp_path / "c", 2, "--stop-at", "3"))
+
+
 def test_ddp_two_processes_equal_one(dataset, tmp_path):
     main(_args(dataset, tmp_path / "single", 3))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
