@@ -74,6 +74,8 @@ SX=""
 if [ -n "${SCREEN_A:-}" ]; then SX=x; fi
 CK=${KP:+k_}${SA:+${SA}_}${FA:+f_}${SX:+x_}  # cell names: k_, sa<p>_, f_, x_ (then s<p>_ below)
 KP=$KP$SA$FA$SX  # every run name below carries the stage-A markers
+# json_get FILE KEY...: one field of a JSON file (nested keys in turn)
+json_get() { $PY -c "import functools, json, sys; print(functools.reduce(lambda d, k: d[k], sys.argv[2:], json.load(open(sys.argv[1]))))" "$@"; }
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)
@@ -96,11 +98,11 @@ if [ -n "$SX" ] && [ ! -f "$A/final/model.safetensors" ]; then
   # shellcheck disable=SC2086  # $CANDS is a list of paths
   [ -s "$A.pick.json" ] || { $PY -m streampi.experiments pick-looking --candidates $CANDS --dataset "$DS" --at "${SCREEN_AT:-3,9}" \
       > "$A.pick.json.partial" && mv "$A.pick.json.partial" "$A.pick.json"; }
-  [ -d "$A" ] || cp -r "$(dirname "$($PY -c "import json, sys; print(json.load(open(sys.argv[1]))['chosen'])" "$A.pick.json")")" "$A"
+  [ -d "$A" ] || cp -r "$(dirname "$(json_get "$A.pick.json" chosen)")" "$A"
 fi
 # a screened A goes on with its candidate's training seed (the sampler's draws depend on it)
 SEED_A=$SEED
-[ -f "$A/last/config.json" ] && SEED_A=$($PY -c "import json, sys; print(json.load(open(sys.argv[1]))['extra']['train']['seed'])" "$A/last/config.json")
+[ -f "$A/last/config.json" ] && SEED_A=$(json_get "$A/last/config.json" extra train seed)
 # shellcheck disable=SC2086  # $A_FLAGS is a list of flags
 [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $A_FLAGS --seed "$SEED_A" --threads 2 --out "$A" > "$A.log" 2>&1
 EVAL="--task $SIM_TASK $TASK_OPTS --workers 2 --no-progress --interval 5"
@@ -172,7 +174,7 @@ for K in $(seq 1 "${DAGGER:-0}"); do
   DG=${PRE}${KP}${SP}dg$K DSK=$RUNS/${TAG}${KP}${SP}_dagger$K$SFX
   if [ ! -f "$DSK/.done" ]; then
     [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
-    n=$(( $($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$PREV_DS/meta/info.json") + ${DAGGER_EPS:-120} ))
+    n=$(( $(json_get "$PREV_DS/meta/info.json" total_episodes) + ${DAGGER_EPS:-120} ))
     $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes "$n" --out "$DSK" --workers 2 --resume \
         --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
         --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${KP}${SP}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"

@@ -144,6 +144,8 @@ def _save(out: Path, model, norm_stats, optimizer, step: int, cfg: TrainConfig, 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Path:
     """Run training; returns the final checkpoint directory ``<out>/final`` (``<out>/last`` after ``stop_at``)."""
+    if not 0 <= cfg.stop_at <= cfg.steps:  # before any model, dataset or frame cache is built
+        raise ValueError(f"stop_at {cfg.stop_at} is outside 0..steps ({cfg.steps})")
     torch.set_num_threads(cfg.threads)
     dist = Dist()
     device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu")
@@ -210,8 +212,6 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         from tqdm import tqdm
 
         bar = tqdm(total=cfg.steps, initial=start_step, desc=f"train T={cfg.frames}", unit="step", dynamic_ncols=True)
-    if not 0 <= cfg.stop_at <= cfg.steps:
-        raise ValueError(f"stop_at {cfg.stop_at} is outside 0..steps ({cfg.steps})")
     stop = cfg.stop_at or cfg.steps
     t0 = time.time()
     step = start_step
@@ -245,7 +245,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
             if bar is not None:
                 bar.set_postfix(loss=f"{global_loss:.4f}", lr=f"{rec['lr']:.1e}")
                 bar.update(1)
-            if (step + 1) % cfg.save_every == 0 and step + 1 < cfg.steps:
+            if (step + 1) % cfg.save_every == 0 and step + 1 < stop:  # the call's last step is saved below
                 _save(out / "last", model, norm_stats, optimizer, step + 1, cfg, extra)
     stopped_early = stop < cfg.steps
     if dist.main:
