@@ -66,8 +66,8 @@ ROWS = (
     Row("rolling ball, hidden, never the state, stage A screened for reading the ball", "rolling_ball_hidden",
         {1: ("h_ksa1xs1b_t1", "h_ksa1xs1b_t1_s1"), 5: ("h_ksa1xs1b_t5", "h_ksa1xs1b_t5_s1")},
         "SCREEN_A: four (seed 0) and eight (seed 1) stage-A initializations 1000 steps each, the one whose chunks "
-        "change most with the images trained on; seed 0's pick is the initialization of two rows up (a rerun, within "
-        "the noise of it); seed 1's never learned to aim and no T aims; T=3 not run"),
+        "change most with the images trained on; seed 0's pick is the initialization of the 'keypoint readout, never "
+        "the state' row (a rerun, within the noise of it); seed 1's never learned to aim and no T aims; T=3 not run"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
