@@ -69,9 +69,18 @@ if [ -n "${FOCUS_A:-}" ]; then FA=f FA_FLAGS="--focus $FOCUS_A"; fi
 # 1000) of its $STEPS_A-step schedule, two at a time on one thread each (runs <A>_i<s>); the candidate whose chunks
 # change most when another episode's images are shown (python -m streampi.experiments pick-looking: image sensitivity
 # at frames $SCREEN_AT, default 3,9, of training episodes 0..39; no evaluation seed) is copied to A and trained on to
-# $STEPS_A; runs and cells get x (session 17: whether a stage A reads the ball is an accident of its initialization)
+# $STEPS_A; runs and cells get x (session 17: whether a stage A reads the ball is an accident of its initialization).
+# SCREEN_STEPS="1000 2000" screens in rounds: after each round but the last, the better half of the candidates
+# (rounded up, by that round's ranking in <A>.pick<steps>.json) trains on in place to the next round's step; the
+# last round's pick is <A>.pick.json. A candidate already at a round's step is not trained again (train --resume).
+# Runs and cells get x<each round's steps in thousands>, e.g. x12 (session 18: at step 1000 the screen ranked a
+# stage A that went on to read the ball below two that did not; at step 2000 it stood out)
+SCREEN_STEPS=${SCREEN_STEPS:-1000}
 SX=""
-if [ -n "${SCREEN_A:-}" ]; then SX=x; fi
+if [ -n "${SCREEN_A:-}" ]; then
+  SX=x
+  [ "$SCREEN_STEPS" = 1000 ] || for n in $SCREEN_STEPS; do SX=$SX$((n / 1000)); done
+fi
 CK=${KP:+k_}${SA:+${SA}_}${FA:+f_}${SX:+x_}  # cell names: k_, sa<p>_, f_, x_ (then s<p>_ below)
 KP=$KP$SA$FA$SX  # every run name below carries the stage-A markers
 # json_get FILE KEY...: one field of a JSON file (nested keys in turn)
@@ -88,16 +97,24 @@ A=$RUNS/${PRE}${KP}a_t1$SFX
 A_FLAGS="$BASE $SDA_FLAGS $FA_FLAGS --frames 1 --steps $STEPS_A --lr 7e-4 --warmup 30 --val-every 500 --save-every 500 --resume"
 if [ -n "$SX" ] && [ ! -f "$A/final/model.safetensors" ]; then
   CANDS=""
-  for s in $SCREEN_A; do
-    if [ "$(jobs -rp | wc -l)" -ge 2 ]; then wait -n; fi
-    # shellcheck disable=SC2086  # $A_FLAGS is a list of flags; a later --seed overrides $BASE's
-    $PY -m streampi.cli train $A_FLAGS --seed "$s" --threads 1 --stop-at "${SCREEN_STEPS:-1000}" --out "${A}_i$s" > "${A}_i$s.log" 2>&1 &
-    CANDS="$CANDS ${A}_i$s/last"
+  for s in $SCREEN_A; do CANDS="$CANDS ${A}_i$s/last"; done
+  for n in $SCREEN_STEPS; do
+    for c in $CANDS; do
+      run=${c%/last}
+      if [ "$(jobs -rp | wc -l)" -ge 2 ]; then wait -n; fi
+      # shellcheck disable=SC2086  # $A_FLAGS is a list of flags; a later --seed overrides $BASE's
+      $PY -m streampi.cli train $A_FLAGS --seed "${run##*_i}" --threads 1 --stop-at "$n" --out "$run" >> "$run.log" 2>&1 &
+    done
+    wait
+    LAST=$([ "$n" = "${SCREEN_STEPS##* }" ] && echo 1 || echo 0)
+    PICK=$A.pick$([ "$LAST" = 1 ] || echo "$n").json
+    # shellcheck disable=SC2086  # $CANDS is a list of paths
+    [ -s "$PICK" ] || { $PY -m streampi.experiments pick-looking --candidates $CANDS --dataset "$DS" --at "${SCREEN_AT:-3,9}" \
+        > "$PICK.partial" && mv "$PICK.partial" "$PICK"; }
+    [ "$LAST" = 1 ] && break
+    KEEP=$(( ($(wc -w <<< "$CANDS") + 1) / 2 ))  # the better half, rounded up, goes on to the next round
+    CANDS=$($PY -c "import json, sys; print(*json.load(open(sys.argv[1]))['ranking'][:int(sys.argv[2])])" "$PICK" "$KEEP")
   done
-  wait
-  # shellcheck disable=SC2086  # $CANDS is a list of paths
-  [ -s "$A.pick.json" ] || { $PY -m streampi.experiments pick-looking --candidates $CANDS --dataset "$DS" --at "${SCREEN_AT:-3,9}" \
-      > "$A.pick.json.partial" && mv "$A.pick.json.partial" "$A.pick.json"; }
   [ -d "$A" ] || cp -r "$(dirname "$(json_get "$A.pick.json" chosen)")" "$A"
 fi
 # a screened A goes on with its candidate's training seed (the sampler's draws depend on it)

@@ -527,20 +527,21 @@ def _probe(args, rounded: bool = True) -> dict:
 
 
 def pick_looking(args) -> dict:
-    """``image-sensitivity`` of each of ``args.candidates`` at the frames ``--at``; the chosen one has the largest
-    mean ratio. Stage-A candidates that differ only in their initialization reach about the same held-out loss
-    whether or not they read the object the task is about (docs/results/rolling_ball_hidden.md); this measures it
-    on training episodes, so the choice looks at no evaluation seed."""
+    """``image-sensitivity`` of each of ``args.candidates`` at the frames ``--at``; ``ranking`` orders them by mean
+    ratio, largest first, and the chosen one is its first. Stage-A candidates that differ only in their
+    initialization reach about the same held-out loss whether or not they read the object the task is about
+    (docs/results/rolling_ball_hidden.md); this measures it on training episodes, so the choice looks at no
+    evaluation seed."""
     rows = []
     for checkpoint in args.candidates:
         res = _probe(argparse.Namespace(**{**vars(args), "cmd": "image-sensitivity", "checkpoint": checkpoint}), rounded=False)
         ratios = {k: v["ratio"] for k, v in res.items() if k.startswith("frame ")}
         rows.append({"checkpoint": checkpoint, "hide_state": res["hide_state"], **ratios,
                      "mean_ratio": sum(ratios.values()) / len(ratios)})
-    best = max(rows, key=lambda r: r["mean_ratio"])
+    ranking = [r["checkpoint"] for r in sorted(rows, key=lambda r: r["mean_ratio"], reverse=True)]  # stable on ties
     rows = [{k: float(f"{v:.4g}") if isinstance(v, float) else v for k, v in r.items()} for r in rows]
     return {"dataset": args.dataset, "at": args.at, "episodes": args.episodes, "frames": args.frames, "candidates": rows,
-            "chosen": best["checkpoint"]}
+            "ranking": ranking, "chosen": ranking[0]}
 
 
 def _rounded(res: dict) -> dict:

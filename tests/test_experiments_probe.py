@@ -280,6 +280,7 @@ def test_pick_looking_chooses_the_candidate_that_reads_its_images(tmp_path, caps
                              "--episodes", "0:4", "--frames", "2"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert [c["checkpoint"] for c in out["candidates"]] == paths and out["chosen"] == paths[1]
+    assert out["ranking"] == [paths[1], paths[0]]
     blind_row, sees_row = out["candidates"]
     assert blind_row["frame 3"] == blind_row["frame 5"] == blind_row["mean_ratio"] == 0.0
     assert sees_row["mean_ratio"] > 0
