@@ -81,7 +81,7 @@ if [ -n "${SCREEN_A:-}" ]; then
   SX=x
   [ "$SCREEN_STEPS" = 1000 ] || for n in $SCREEN_STEPS; do SX=$SX$((n / 1000)); done
 fi
-CK=${KP:+k_}${SA:+${SA}_}${FA:+f_}${SX:+x_}  # cell names: k_, sa<p>_, f_, x_ (then s<p>_ below)
+CK=${KP:+k_}${SA:+${SA}_}${FA:+f_}${SX:+${SX}_}  # cell names: k_, sa<p>_, f_, x_ or x12_ (then s<p>_ below)
 KP=$KP$SA$FA$SX  # every run name below carries the stage-A markers
 # json_get FILE KEY...: one field of a JSON file (nested keys in turn)
 json_get() { $PY -c "import functools, json, sys; print(functools.reduce(lambda d, k: d[k], sys.argv[2:], json.load(open(sys.argv[1]))))" "$@"; }
