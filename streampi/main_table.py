@@ -69,12 +69,11 @@ ROWS = (
         "change most with the images trained on; seed 0's pick is the initialization of the 'keypoint readout, never "
         "the state' row (a rerun, within the noise of it); seed 1's never learned to aim and no T aims; T=3 not run"),
     Row("rolling ball, hidden, never the state, focused stage A screened in two rounds", "rolling_ball_hidden",
-        {1: ("h_ksa1fx12s1b_t1", "h_ksa1fs1b_t1_s1"), 3: ("h_ksa1fx12s1b_t3", "h_ksa1fs1b_t3_s1"),
-         5: ("h_ksa1fx12s1b_t5", "h_ksa1fs1b_t5_s1")},
+        {1: ("h_ksa1fx12s1b_t1", "h_ksa1fx12s1b_t1_s1"), 3: ("h_ksa1fx12s1b_t3", "h_ksa1fx12s1b_t3_s1"),
+         5: ("h_ksa1fx12s1b_t5", "h_ksa1fx12s1b_t5_s1")},
         "FOCUS_A=0:12:4 and SCREEN_STEPS=\"1000 2000\": four focused stage-A initializations 1000 steps, the two that "
         "read their images most on to 2000, the best of those trained on; both seeds' picks read the ball. Seed 1's "
-        "pick is the initialization of the focused row's seed 1, whose cells stand in here (the rerun from the "
-        "screened stage A had not finished)"),
+        "pick is the focused row's seed-1 stage A to within 1e-5 per weight, so its stage B is a rerun of that row's"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
