@@ -138,7 +138,10 @@ if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one 
   A=$A2
 fi
 
-INIT=$A B=${PRE}${KP}${SP}b C="$CK${SP:+${SP}_}" POOL_FLAGS=""
+# STEPS_B other than 1500 names the B runs and cells b<steps> (runs <prefix>b3000_t5, cells ..._b3000_t5; DAgger
+# rounds after it b3000dg<k>): a longer stage B is a different model from the same A, not a resumed one
+BL=$([ "$STEPS_B" = 1500 ] || echo "$STEPS_B")
+INIT=$A B=${PRE}${KP}${SP}b$BL C="$CK${SP:+${SP}_}${BL:+b${BL}_}" POOL_FLAGS=""
 if [ "$POOL" != 4 ]; then
   POOL_FLAGS="--overrides ${MODEL/vision__pool=4/vision__pool=$POOL}"  # argparse keeps the last --overrides
   AP=$RUNS/${PRE}${KP}${SP}ap${POOL}_t1$SFX
@@ -147,7 +150,7 @@ if [ "$POOL" != 4 ]; then
       --steps "$STEPS_P" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume \
       --out "$AP" > "$AP.log" 2>&1
   check "${KP}${SP}ap$POOL" "$AP"
-  INIT=$AP B=${PRE}${KP}${SP}bp$POOL C=$CK${SP:+${SP}_}p${POOL}_
+  INIT=$AP B=${PRE}${KP}${SP}bp$POOL$BL C=$CK${SP:+${SP}_}p${POOL}_${BL:+b${BL}_}
 fi
 
 # stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done;
@@ -188,13 +191,13 @@ case " ${VARIANTS:-} " in *" nm "*) cell "${C}nmx1" "${B}_nm$SFX" 1 sliding ;; e
 PREV=$B PREV_DS=$DS
 for K in $(seq 1 "${DAGGER:-0}"); do
   [ -f "$RUNS/${PREV}_t5$SFX/final/model.safetensors" ] || { echo "DAgger round $K needs the T=5 model ${PREV}_t5$SFX" >&2; exit 1; }
-  DG=${PRE}${KP}${SP}dg$K DSK=$RUNS/${TAG}${KP}${SP}_dagger$K$SFX
+  DG=${PRE}${KP}${SP}${BL:+b$BL}dg$K DSK=$RUNS/${TAG}${KP}${SP}${BL:+b$BL}_dagger$K$SFX
   if [ ! -f "$DSK/.done" ]; then
     [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
     n=$(( $(json_get "$PREV_DS/meta/info.json" total_episodes) + ${DAGGER_EPS:-120} ))
     $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes "$n" --out "$DSK" --workers 2 --resume \
         --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
-        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${KP}${SP}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
+        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${KP}${SP}${BL:+b$BL}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
   fi
   for T in $TS; do
     INIT=$RUNS/${PREV}_t$T$SFX stage "$RUNS/${DG}_t$T$SFX" "$T" "${STEPS_D:-$STEPS_B}" --dataset "$DSK"
