@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,6 +75,12 @@ ROWS = (
         "FOCUS_A=0:12:4 and SCREEN_STEPS=\"1000 2000\": four focused stage-A initializations 1000 steps, the two that "
         "read their images most on to 2000, the best of those trained on; both seeds' picks read the ball. Seed 1's "
         "pick is the focused row's seed-1 stage A to within 1e-5 per weight, so its stage B is a rerun of that row's"),
+    Row("rolling ball, hidden, never the state, focused stage A screened in two rounds, stage B 3000 steps",
+        "rolling_ball_hidden", {1: ("h_ksa1fx12s1b3000_t1", "h_ksa1fx12s1b3000_t1_s1"),
+                                5: ("h_ksa1fx12s1b3000_t5", "h_ksa1fx12s1b3000_t5_s1")},
+        "the row above with stage B twice as long (STEPS_B=3000) for every T, from the same screened stage A retrained "
+        "(its picks given: SCREEN_A=3 / 1; session 20's reruns of it probe within 0.05 of session 19's). Paired with "
+        "the row above on the same episodes no model differs beyond the noise (T=5 15:18 / 18:20); T=3 not run"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
@@ -140,12 +147,26 @@ def paired(a: dict | None, b: dict | None) -> tuple[int, int] | None:
     return wins, losses
 
 
+def sign_test_p(wins: int, losses: int) -> float:
+    """Two-sided exact sign test on the discordant pairs: the chance of a split at least this uneven if either
+    policy were as likely to win each of them (binomial, p = 1/2)."""
+    n, k = wins + losses, min(wins, losses)
+    if n == 0:
+        return 1.0
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
+
+
 def _paired_text(by_T: dict) -> str:
-    """"; paired 21:13 / 9:7": per training seed, the episodes T=5 won and lost against T=1 on the same seeds."""
+    """"; paired 21:13 (p=0.26) / 9:7 (p=0.80)": per training seed, the episodes T=5 won and lost against T=1 on the
+    same seeds, and the sign test's p."""
     pairs = [paired(a, b) for a, b in zip(by_T.get("5", []), by_T.get("1", []))]
     if not any(pairs):
         return ""
-    return "; paired " + " / ".join(f"{p[0]}:{p[1]}" if p else "–" for p in pairs)
+    return "; paired " + " / ".join(f"{p[0]}:{p[1]} ({_p_text(sign_test_p(*p))})" if p else "–" for p in pairs)
+
+
+def _p_text(p: float) -> str:
+    return "p<0.001" if p < 0.001 else f"p={p:.3f}" if p < 0.01 else f"p={p:.2f}"
 
 
 def markdown(table: dict) -> str:
@@ -173,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     intro = ("# Main table\n\nSuccess rate per task, single-frame baseline (T=1) vs StreamPI (T=3, T=5), trained on the same "
              "data for the same steps; each cell gives training seed 0 / seed 1 on the same evaluation seeds (100000..). "
              "Where the task's page has per-episode outcomes, the gap adds the paired count per training seed: episodes "
-             "T=5 succeeded in and T=1 failed, and the reverse (the rest agree). "
+             "T=5 succeeded in and T=1 failed, and the reverse (the rest agree), with the two-sided sign test's p on those. "
              "Made by `python -m streampi.main_table` from the per-task results linked in the first column, which give "
              "the commands, wall times and the ablations. All of it ran on a 2-core CPU machine (no GPU).\n\n")
     (args.results_dir / "main_table.md").write_text(intro + md + "\n")

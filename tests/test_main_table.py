@@ -57,4 +57,11 @@ def test_paired_counts_the_discordant_episodes_of_cells_on_the_same_seeds(tmp_pa
     assert paired(t5, _cell("b_t1: ...", 2, n=5)) is None  # a cell without per-episode outcomes
     (tmp_path / "task_a.json").write_text(json.dumps({"cells": [t5, t1]}))
     md = markdown(build(tmp_path, (Row("task a", "task_a", {1: ("b_t1",), 5: ("b_t5",)}),)))
-    assert "| [task a](task_a.md) | 40 % | – | 60 % | +20 pp; paired 1:1 | 5 |" in md
+    assert "| [task a](task_a.md) | 40 % | – | 60 % | +20 pp; paired 1:1 (p=1.00) | 5 |" in md
+
+
+def test_sign_test_p_is_the_two_sided_binomial_tail_of_the_discordant_pairs():
+    from streampi.main_table import sign_test_p
+    assert sign_test_p(0, 0) == 1.0 and sign_test_p(5, 5) == 1.0
+    assert sign_test_p(10, 0) == sign_test_p(0, 10) == 2 / 2 ** 10
+    assert abs(sign_test_p(8, 2) - 2 * (1 + 10 + 45) / 1024) < 1e-12  # P(X <= 2) + P(X >= 8), n = 10
