@@ -15,11 +15,11 @@ LOGS=""
 for sfx in "" _s1; do
   for p in "" p2_ k_ k_s1_ s1_ k_sa1_ k_sa1_s1_ k_sa1_f_s1_ k_sa1_x_s1_ k_sa1_f_x12_s1_ k_sa1_f_x12_s1_b3000_; do  # 9 tokens per view; POOL=2: 36; KEYPOINTS=1 (k_), STATE_DROPOUT=1 (s1_), FOCUS_A (f_), SCREEN_A (x_; in two rounds: x12_), STEPS_B=3000 (b3000_)
     # *_more: more episodes of a cell, later seeds; dec_*: the rolling ball's decision-frame stage;
-    # t5x10: the T=5 model run with 10 frames; bl_t1: stage B's T=1 model trained longer; a_t1 / wa_t1: stage A
+    # t5x10: the T=5 model run with 10 frames; t5j: with test-time interval jitter (delta ~ U{3..7}); bl_t1: stage B's T=1 model trained longer; a_t1 / wa_t1: stage A
     # and the hidden ball's stage A with every width doubled (run hw_a_t1); nm(x1): the variant
     # without temporal masking (and run with one frame); _rs / _fx / _ns0 / _ns05: stage B's T=1 and T=5 cells
     # again with seeded noise / one noise draw per episode / noise scale 0 / 0.5 (the hidden ball's sampling checks)
-    for c in a_t1 a2_t1 wa_t1 t1 t3 t5 t5x1 t5x3 t5x10 t5t causal d1 nm nmx1 t1_more t5_more dec_t1 dec_t5 dec_t5x1 bl_t1 \
+    for c in a_t1 a2_t1 wa_t1 t1 t3 t5 t5x1 t5x3 t5x10 t5t t5j causal d1 nm nmx1 t1_more t5_more dec_t1 dec_t5 dec_t5x1 bl_t1 \
              t1_rs t5_rs t1_fx t5_fx t1_ns0 t5_ns0 t1_ns05 t5_ns05; do
       [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
     done
