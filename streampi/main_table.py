@@ -157,7 +157,7 @@ def sign_test_p(wins: int, losses: int) -> float:
 
 
 def _paired_text(by_T: dict) -> str:
-    """"; paired 21:13 (p=0.26) / 9:7 (p=0.80)": per training seed, the episodes T=5 won and lost against T=1 on the
+    """"; paired 21:13 (p=0.23) / 9:7 (p=0.80)": per training seed, the episodes T=5 won and lost against T=1 on the
     same seeds, and the sign test's p."""
     pairs = [paired(a, b) for a, b in zip(by_T.get("5", []), by_T.get("1", []))]
     if not any(pairs):
