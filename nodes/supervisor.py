@@ -44,14 +44,16 @@ from typing import Any
 
 from nodes import messages as M
 from nodes.keys import Keys
-from nodes.node import DEFAULT_CONFIG, open_session, watch_alive, zenoh_config
+from nodes.node import DEFAULT_CONFIG, EXIT_GRACE_S, open_session, watch_alive, zenoh_config
 
 log = logging.getLogger("streampi.supervisor")
 REPO = Path(__file__).resolve().parents[1]
 BACKOFF_CAP = 10.0
 HEALTHY_AFTER = 30.0  # a node up this long gets its backoff and restart streak reset
-STOP_GRACE = 2.0  # per node, SIGINT -> SIGKILL [s]
-STOP_DEADLINE = 4.0  # whole shutdown [s]
+# A signalled node ends itself hard after EXIT_GRACE_S (nodes/node.py); the supervisor waits that long and a
+# margin more, so SIGKILL is left for a node whose own exit path hung.
+STOP_GRACE = EXIT_GRACE_S + 1.0  # per node, SIGINT -> SIGKILL [s]
+STOP_DEADLINE = 3 * STOP_GRACE  # whole shutdown [s]
 
 
 @dataclass
@@ -270,7 +272,8 @@ class Supervisor:
 
     def shutdown(self) -> None:
         """Stop nodes in reverse start order: SIGINT each group, SIGKILL what is left in time."""
-        deadline = time.monotonic() + STOP_DEADLINE
+        started = time.monotonic()
+        deadline = started + STOP_DEADLINE
         for child in reversed(self.children):
             if child.proc is None or child.proc.poll() is not None:
                 continue
@@ -287,6 +290,7 @@ class Supervisor:
                 except subprocess.TimeoutExpired:
                     pass
                 child.state = "stopped"
+        log.info("stopped in %.1f s", time.monotonic() - started)
 
     def close(self) -> None:
         for sub in self._subs:
