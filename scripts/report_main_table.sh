@@ -3,7 +3,7 @@
 # ablation variants and the DAgger rounds where run) into docs/results/<task>.{md,json,png}; the text above the table is
 # $RUNS/notes_<tag>.md. Cells that were not evaluated are left out, unless KEEP=1: then the cells and training
 # entries of the committed docs/results/<task>.json that are not found again stay (a lost run directory's numbers).
-# Usage: [KEEP=1] scripts/report_main_table.sh TASK [run_dir]
+# OUT_DIR=dir writes the page there instead (a trial look). Usage: [KEEP=1] [OUT_DIR=dir] scripts/report_main_table.sh TASK [run_dir]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TASK=$1
@@ -25,13 +25,15 @@ for sfx in "" _s1; do
     done
   done
   DG_RUNS=""
-  for k in 1 2 3 4; do  # DAgger rounds
-    for c in t1 t3 t5 t5x1; do
-      [ -f "$RUNS/eval/$TAG${sfx}_dg${k}_$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_dg${k}_$c.json"
+  for k in 1 2 3 4; do  # DAgger rounds (k_sa1_f_x12_s1_b3000_: the hidden ball's session-21 rounds)
+    for p in "" k_sa1_f_x12_s1_b3000_; do
+      for c in t1 t3 t5 t5x1; do
+        [ -f "$RUNS/eval/$TAG${sfx}_${p}dg${k}_$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_${p}dg${k}_$c.json"
+      done
     done
     # dg<k>own_t1: T=1 fine-tuned on a round driven by T=1 itself (the rolling ball's fairness check, seed 1)
     [ -f "$RUNS/eval/$TAG${sfx}_dg${k}own_t1.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_dg${k}own_t1.json"
-    DG_RUNS="$DG_RUNS dg${k}_t1 dg${k}_t3 dg${k}_t5 dg${k}own_t1"
+    DG_RUNS="$DG_RUNS dg${k}_t1 dg${k}_t3 dg${k}_t5 dg${k}own_t1 ksa1fx12s1b3000dg${k}_t1 ksa1fx12s1b3000dg${k}_t5"
   done
   for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b_causal b_d1 b_nm ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1 $DG_RUNS \
            dec1_t1 dec1_t5 dec_t1 dec_t5 bl_t1 ka_t1 ks1a2_t1 ks1b_t1 ks1b_t3 ks1b_t5 s1a2_t1 ksa1a_t1 ksa1s1b_t1 ksa1s1b_t3 ksa1s1b_t5 \
@@ -43,5 +45,5 @@ for sfx in "" _s1; do
   [ -f "$RUNS/hw_a_t1$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/hw_a_t1$sfx/train_log.jsonl"
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
-${PY:-.venv/bin/python} -m streampi.experiments report --name "$TASK" --eval $EVALS --train-log $LOGS \
+${PY:-.venv/bin/python} -m streampi.experiments report --name "$TASK" --eval $EVALS --train-log $LOGS ${OUT_DIR:+--out-dir "$OUT_DIR"} \
     --notes-file "$RUNS/notes_$TAG.md" ${KEEP:+--keep "docs/results/$TASK.json"}

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -272,22 +273,34 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     table = format_table(headers, rows)
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    if len(cells) <= 8:  # bars and losses side by side
-        fig, axes = plt.subplots(1, 2, figsize=(max(12, 6 + 0.9 * len(cells)), 4.8), gridspec_kw={"width_ratios": [max(1, len(cells) / 6), 1]})
-    else:  # many cells: bars on top, losses below with the legend beside them
-        fig, axes = plt.subplots(2, 1, figsize=(max(12, 0.75 * len(cells)), 10))
-    ax = axes[0]
     rates = [100 * c["success_rate"] for c in cells]
     err = [[100 * (c["success_rate"] - c["wilson95"][0]) for c in cells], [100 * (c["wilson95"][1] - c["success_rate"]) for c in cells]]
-    ax.bar(range(len(cells)), rates, yerr=err, capsize=4, color="#4a78c2")
-    if any(touch_split(r) for r in results):
-        ax.axhline(100 / 3, color="grey", ls="--", lw=1, label="shell game: chance (1/3)")
-    # "<run>: train T=.., N steps → eval T=.. <cache>" as "<run>\neval T=.. <cache>, <n> ep" (a label repeats when
-    # a cell gets more episodes on later seeds), slanted so neighbours never overlap
-    ticks = [f"{c['label'].split(':')[0]}\n{c['label'].split(' → ')[-1]}, {c['episodes']} ep" for c in cells]
-    ax.set_xticks(range(len(cells)), ticks, fontsize=7, rotation=30, ha="right")
-    ax.set_ylabel("success rate [%] (95 % Wilson)")
-    ax.set_ylim(0, 100)
+    chance = any(touch_split(r) for r in results)
+    if len(cells) <= 8:  # bars and losses side by side
+        fig, axes = plt.subplots(1, 2, figsize=(max(12, 6 + 0.9 * len(cells)), 4.8), gridspec_kw={"width_ratios": [max(1, len(cells) / 6), 1]})
+        ax = axes[0]
+        ax.bar(range(len(cells)), rates, yerr=err, capsize=4, color="#4a78c2")
+        if chance:
+            ax.axhline(100 / 3, color="grey", ls="--", lw=1, label="shell game: chance (1/3)")
+        # "<run>: train T=.., N steps → eval T=.. <cache>" as "<run>\neval T=.. <cache>, <n> ep" (a label repeats
+        # when a cell gets more episodes on later seeds), slanted so neighbours never overlap
+        ticks = [f"{c['label'].split(':')[0]}\n{c['label'].split(' → ')[-1]}, {c['episodes']} ep" for c in cells]
+        ax.set_xticks(range(len(cells)), ticks, fontsize=7, rotation=30, ha="right")
+        ax.set_ylabel("success rate [%] (95 % Wilson)")
+        ax.set_ylim(0, 100)
+    else:  # many cells: one horizontal bar per row (a figure as wide as 100 upright bars is megabytes), losses below
+        bars_in = 0.2 * len(cells) + 1
+        fig, axes = plt.subplots(2, 1, figsize=(12, bars_in + 5), gridspec_kw={"height_ratios": [bars_in, 5]})
+        ax = axes[0]
+        ax.barh(range(len(cells)), rates, xerr=err, capsize=2, color="#4a78c2", height=0.7)
+        if chance:
+            ax.axvline(100 / 3, color="grey", ls="--", lw=1, label="shell game: chance (1/3)")
+        ticks = [f"{c['label'].split(':')[0]}, {c['label'].split(' → ')[-1]}, {c['episodes']} ep" for c in cells]
+        ax.set_yticks(range(len(cells)), ticks, fontsize=6)
+        ax.set_ylim(len(cells) - 0.5, -0.5)  # the table's order, top to bottom
+        ax.set_xlabel("success rate [%] (95 % Wilson)")
+        ax.set_xlim(0, 100)
+        ax.grid(axis="x", alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     ax = axes[1]
@@ -311,9 +324,11 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     n_lines = len(ax.get_lines())
     if n_lines:
         ax.legend(fontsize=7, ncol=max(1, n_lines // 12), loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.tight_layout()
+    with warnings.catch_warnings():  # a long legend beside the losses defeats tight_layout; bbox_inches makes room
+        warnings.filterwarnings("ignore", "Tight layout not applied", UserWarning)
+        fig.tight_layout()
     png = out_dir / f"{name}.png"
-    fig.savefig(png, dpi=110)
+    fig.savefig(png, dpi=110, bbox_inches="tight")  # long tick labels and the outside legend stay on the canvas
 
     doc = {"experiment": name, "machine": machine(), "cells": cells, "training": train, "notes": notes, "table": table}
     (out_dir / f"{name}.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")

@@ -5,6 +5,8 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
+from PIL import Image  # noqa: E402  (matplotlib's own dependency)
+
 from streampi.experiments import report, roll_lengths  # noqa: E402
 
 
@@ -30,7 +32,7 @@ def _eval(tmp_path, ck, frames: int, interval: int, jitter: bool, answers_right:
     return p
 
 
-@pytest.mark.parametrize("cells", [2, 9])  # side by side, and stacked when there are many cells
+@pytest.mark.parametrize("cells", [2, 9, 60])  # side by side, and stacked (one bar per row) when there are many cells
 def test_report_writes_table_json_and_plot(tmp_path, cells):
     ck1, log1 = _checkpoint(tmp_path, "a_t1", 1)
     ck5, log5 = _checkpoint(tmp_path, "a_t5", 5)
@@ -50,6 +52,8 @@ def test_report_writes_table_json_and_plot(tmp_path, cells):
     assert "outcomes" not in doc["cells"][0]  # these episodes do not say their seed: nothing to pair by
     assert [t["train_wall_s"] for t in doc["training"]] == [12.5, 12.5]
     assert out.joinpath("demo.png").stat().st_size > 10_000
+    width, height = Image.open(out.joinpath("demo.png")).size
+    assert width < 2500 and (height > width) == (cells > 30)  # many cells grow the page down, never sideways
 
 
 def test_report_outcome_column_for_the_rolling_bottle(tmp_path):
