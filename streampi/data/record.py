@@ -144,6 +144,8 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
         bar = tqdm(total=episodes, initial=writer.num_episodes, desc=f"record {task}", unit="ep", dynamic_ncols=True)
     failed, planning_errors, sim_seconds, t0 = [], {}, 0.0, time.time()
     pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker) if workers > 1 and need > 0 else None
+    if pool is None and driver is not None:
+        _init_worker()  # one thread for the driver's policy here too: torch's default thrashes beside other jobs
     try:
         results = pool.imap(record_one, jobs) if pool else map(record_one, jobs)
         for s, ep, stats in results:
