@@ -27,13 +27,13 @@ for sfx in "" _s1; do
   DG_RUNS=""
   for k in 1 2 3 4; do  # DAgger rounds (k_sa1_f_x12_s1_b3000_: the hidden ball's session-21 rounds)
     for p in "" k_sa1_f_x12_s1_b3000_; do
-      for c in t1 t3 t5 t5x1; do
-        [ -f "$RUNS/eval/$TAG${sfx}_${p}dg${k}_$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_${p}dg${k}_$c.json"
+      # dg<k>own_t1: T=1 fine-tuned on a round driven by T=1 itself (the fairness check)
+      for c in _t1 _t3 _t5 _t5x1 own_t1; do
+        [ -f "$RUNS/eval/$TAG${sfx}_${p}dg$k$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_${p}dg$k$c.json"
       done
     done
-    # dg<k>own_t1: T=1 fine-tuned on a round driven by T=1 itself (the rolling ball's fairness check, seed 1)
-    [ -f "$RUNS/eval/$TAG${sfx}_dg${k}own_t1.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_dg${k}own_t1.json"
-    DG_RUNS="$DG_RUNS dg${k}_t1 dg${k}_t3 dg${k}_t5 dg${k}own_t1 ksa1fx12s1b3000dg${k}_t1 ksa1fx12s1b3000dg${k}_t5"
+    DG_RUNS="$DG_RUNS dg${k}_t1 dg${k}_t3 dg${k}_t5 dg${k}own_t1"
+    DG_RUNS="$DG_RUNS ksa1fx12s1b3000dg${k}_t1 ksa1fx12s1b3000dg${k}_t5 ksa1fx12s1b3000dg${k}own_t1"
   done
   for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b_causal b_d1 b_nm ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1 $DG_RUNS \
            dec1_t1 dec1_t5 dec_t1 dec_t5 bl_t1 ka_t1 ks1a2_t1 ks1b_t1 ks1b_t3 ks1b_t5 s1a2_t1 ksa1a_t1 ksa1s1b_t1 ksa1s1b_t3 ksa1s1b_t5 \
