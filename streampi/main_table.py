@@ -87,6 +87,11 @@ ROWS = (
         "fine-tuned 1500 steps on the same data (DAGGER=1 STEPS_D=1500). T=1 fine-tuned instead on 120 episodes "
         "driven by itself: 33 / 37 %, T=5 beats it 25:11 / 25:12. Against the row above T=5 13:16 / 14:10: DAgger "
         "leaves the gap where it was; T=3 not run"),
+    Row("rolling ball, hidden, the row above, then a second DAgger round", "rolling_ball_hidden",
+        {1: ("h_ksa1fx12s1b3000dg2_t1", "h_ksa1fx12s1b3000dg2_t1_s1"), 5: ("h_ksa1fx12s1b3000dg2_t5", "h_ksa1fx12s1b3000dg2_t5_s1")},
+        "the row above, then 120 more episodes driven by its T=5 model (DAGGER=2). Against the row above no model "
+        "moves beyond the noise (T=1 15:15 / 12:12, T=5 21:15 / 13:11); the T=5 models run with one frame score "
+        "34 / 31 %; T=3 not run"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
