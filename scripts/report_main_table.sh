@@ -28,7 +28,7 @@ for sfx in "" _s1; do
   for k in 1 2 3 4; do  # DAgger rounds (k_sa1_f_x12_s1_b3000_: the hidden ball's session-21 rounds)
     for p in "" k_sa1_f_x12_s1_b3000_; do
       # dg<k>own_t1: T=1 fine-tuned on a round driven by T=1 itself (the fairness check)
-      for c in _t1 _t3 _t5 _t5x1 own_t1; do
+      for c in _t1 _t3 _t5 _t5x1 own_t1 _t1_more _t5_more; do  # *_more: later seeds
         [ -f "$RUNS/eval/$TAG${sfx}_${p}dg$k$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_${p}dg$k$c.json"
       done
     done
