@@ -76,7 +76,8 @@ def test_joint_and_gripper_commands_use_the_right_ids_and_units(rig):
     assert mdeg == [round(math.degrees(x) * 1000) for x in q[:6]]
     assert struct.unpack(">i", fw.frames(GRIPPER_CTRL)[-1][1][:4])[0] == 50_000  # 0.05 m in 0.001 mm
     # the fake firmware moved there; feedback comes back in radians / metres
-    assert _wait(lambda: abs(arm.read().position[0] - 0.1) < 1e-4)
+    # joints 1-2, 3-4, 5-6 and the gripper arrive in separate frames: wait for all of them
+    assert _wait(lambda: np.allclose(arm.read().position, q, atol=1e-4)), arm.read().position
     np.testing.assert_allclose(arm.read().position, q, atol=1e-4)
 
 
