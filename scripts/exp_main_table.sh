@@ -8,7 +8,8 @@
 #     dropped and replaced), lossless x264, DART-style joint noise $PERTURB rad (default 0.02), at 30 fps;
 #  A) a single-frame model (T=1) from scratch, $STEPS_A steps, shared by every T (the paper fine-tunes
 #     StreamPI from a single-frame model), checked on the selection seeds 300000.. ($SELECT episodes);
-#     STEPS_A2=N trains it N steps more (runs <prefix>a2_t1) and the stages start from that instead;
+#     STEPS_A2=N trains it N steps more (runs <prefix>a2_t1; with FOCUS_A's focus and the later stages' state
+#     dropout) and the stages start from that instead (their runs are named as without A2: use another run_dir);
 #  B) from A, each T for $STEPS_B steps with the paper's sampling: history gaps delta ~ U{3..7} and temporal
 #     masking of the earliest k ~ U{0..T-1} frames (the train defaults);
 #  E) evaluation on seeds 100000.. ($EPISODES episodes per cell), policy every 5 frames (sliding cache);
@@ -131,8 +132,8 @@ check() {
 check "${KP}a" "$A"
 if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one more cosine cycle) before the stages
   A2=$RUNS/${PRE}${KP}${SP}a2_t1$SFX
-  # shellcheck disable=SC2086  # $SD_FLAGS is a list of flags
-  [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SD_FLAGS --threads 2 --frames 1 --steps "$STEPS_A2" \
+  # shellcheck disable=SC2086  # $SD_FLAGS and $FA_FLAGS are lists of flags
+  [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SD_FLAGS $FA_FLAGS --threads 2 --frames 1 --steps "$STEPS_A2" \
       --lr 5e-4 --warmup 20 --val-every 1000 --save-every 1000 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
   check "${KP}${SP}a2" "$A2"
   A=$A2

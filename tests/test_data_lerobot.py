@@ -139,6 +139,50 @@ def test_crash_mid_recording_keeps_finished_episodes(tmp_path):
     assert check_format(root) == [] and LeRobotDataset(root).num_episodes == n + 1
 
 
+class _Died(BaseException):
+    """Stands for the process dying at that point (SIGKILL); nothing after it runs."""
+
+
+def test_death_while_the_metadata_is_written_leaves_the_last_commit(tmp_path, monkeypatch):
+    """CI once killed the recorder between meta/episodes and meta/info.json: 3 episode rows, total_episodes 2.
+    The metadata is now staged whole and swapped in, so dying at the last file leaves the previous commit."""
+    root = tmp_path / "ds"
+    w = LeRobotWriter(root, image_shape=SIZE)
+    w.add_episode(synthetic_episode(6, 0))
+    real = lerobot._atomic_write_json
+
+    def dies_at_info(path, obj):
+        if path.name == "info.json":
+            raise _Died
+        real(path, obj)
+
+    monkeypatch.setattr(lerobot, "_atomic_write_json", dies_at_info)
+    with pytest.raises(_Died):
+        w.add_episode(synthetic_episode(6, 1))
+    monkeypatch.undo()
+    assert check_format(root) == [] and LeRobotDataset(root).num_episodes == 1
+    assert (root / "meta.next").exists()  # the staged, unfinished next metadata
+    w = LeRobotWriter(root, image_shape=SIZE, resume=True)
+    assert not (root / "meta.next").exists() and w.num_episodes == 1
+    w.add_episode(synthetic_episode(6, 1))
+    ds = LeRobotDataset(root)
+    assert check_format(root) == [] and ds.num_episodes == 2
+    np.testing.assert_array_equal(ds.state[ds.bounds[1][0] : ds.bounds[1][1]], synthetic_episode(6, 1).state)
+
+
+def test_metadata_commit_where_paths_cannot_be_exchanged(tmp_path, monkeypatch):
+    def cannot(a, b):
+        raise OSError(22, "Invalid argument")
+
+    monkeypatch.setattr(lerobot, "_exchange_paths", cannot)
+    w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)
+    for i in range(3):
+        w.add_episode(synthetic_episode(5, i, task=f"task {i % 2}"))
+    ds = LeRobotDataset(tmp_path / "ds")
+    assert check_format(tmp_path / "ds") == [] and ds.num_episodes == 3 and ds.tasks == ["task 0", "task 1"]
+    assert not (tmp_path / "ds/meta.next").exists()
+
+
 def test_data_and_video_paths_follow_chunks(tmp_path):
     assert lerobot._chunk_file(0) == (0, 0) and lerobot._chunk_file(1001) == (1, 1)
     w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)

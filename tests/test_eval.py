@@ -66,6 +66,19 @@ def test_record_train_eval_round_trip(tmp_path):
     cfg = json.loads((ckpt / "config.json").read_text())
     assert cfg["extra"]["train"]["tasks"] == ["find the ball"]
 
+    # DAgger: the trained model drives two more episodes in this process, the expert labels them; the caller's
+    # torch threads are given back afterwards
+    import torch
+
+    from streampi.data.record import DriverSpec
+
+    torch.set_num_threads(2)
+    driven = record("shell_game", 4, str(ds_dir), workers=1, image_size=32, options={"level": "touch"}, rollout=rollout,
+                    instruction="find the ball", progress=False, keep_failed=True, resume=True, seed=10,
+                    driver=DriverSpec(str(ckpt), 3, "sliding"))
+    assert driven["episodes"] == 4 and driven["driver"] == str(ckpt) and torch.get_num_threads() == 2
+    assert [e["extra/seed"] for e in LeRobotDataset(ds_dir).episodes] == [0, 1, 10, 11] and check_format(ds_dir) == []
+
     prefix = tmp_path / "eval" / "sg_ns0.5"  # a dot in the prefix: the files still get the whole name
     rc = eval_main(["--checkpoint", str(ckpt), "--task", "shell_game", "--episodes", "2", "--frames", "3", "--interval", "3",
                     "--cache", "tumbling", "--option", "level=touch", "--out", str(prefix), "--no-progress", "--videos", "1", "--table-lift", "0.02",

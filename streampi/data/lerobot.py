@@ -11,14 +11,19 @@ Layout (``root``)::
 
 Crash safety: every episode gets its own data file and its own video file per camera (v3.0 allows
 several episodes per file; one per file means a finished episode is never rewritten). Files are
-written under a ``.partial`` name and renamed into place; the metadata is rewritten atomically
-after each episode, so the dataset on disk always describes exactly the finished episodes. A crash
-mid-episode leaves at most ``.partial`` files, which the reader ignores and ``resume`` deletes.
+written under a ``.partial`` name and renamed into place. After each episode the four metadata files
+are written whole into ``meta.next/`` and swapped with ``meta/`` in one step (Linux's
+``renameat2(RENAME_EXCHANGE)``), so the dataset on disk always describes exactly the finished
+episodes: a crash leaves at most ``.partial`` files and a ``meta.next/``, which the reader ignores and
+``resume`` deletes. Where the filesystem cannot exchange two paths, the files are renamed into
+``meta/`` one after another, all of them staged first (a window of four renames).
 """
 from __future__ import annotations
 
+import ctypes
 import json
 import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -35,7 +40,10 @@ CODEBASE_VERSION = "v3.0"
 CHUNKS_SIZE = 1000  # files per chunk directory
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
-EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
+META_EPISODES = "episodes/chunk-000/file-000.parquet"  # under meta/
+EPISODES_PATH = f"meta/{META_EPISODES}"
+META_FILES = ("tasks.parquet", META_EPISODES, "stats.json", "info.json")  # under meta/, info.json last
+META_NEXT = "meta.next"  # the next metadata, staged whole before it is swapped with meta/
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 QUANTILE_KEYS = tuple(f"q{round(q * 100):02d}" for q in QUANTILES)  # q01 q10 q50 q90 q99
 IMAGE_STATS_STRIDE = 10  # image statistics from every 10th frame: cheap, and enough for a mean
@@ -100,6 +108,33 @@ def _atomic_write_table(path: Path, table: pa.Table) -> None:
     tmp = path.with_name(path.name + ".partial")
     pq.write_table(table, tmp)
     os.replace(tmp, path)
+
+
+_AT_FDCWD, _RENAME_EXCHANGE = -100, 2  # <fcntl.h>, <linux/fs.h>
+
+
+def _exchange_paths(a: Path, b: Path) -> None:
+    """Swap two existing paths in one atomic step; OSError where the OS or filesystem cannot."""
+    renameat2 = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)  # glibc >= 2.28
+    if renameat2 is None:
+        raise OSError(f"no renameat2 to swap {a} and {b}")
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err), str(a), str(b))
+
+
+def _commit_dir(staged: Path, target: Path, files: Iterable[str]) -> None:
+    """Make the directory ``staged`` the new ``target`` (the old one is deleted)."""
+    if not target.exists():
+        os.rename(staged, target)
+        return
+    try:
+        _exchange_paths(staged, target)
+    except OSError:  # no atomic exchange here: every file is staged, so the window is a few renames
+        for rel in files:
+            (target / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(staged / rel, target / rel)
+    shutil.rmtree(staged)
 
 
 def _chunk_file(episode_index: int) -> tuple[int, int]:
@@ -316,12 +351,13 @@ class LeRobotWriter:
         return feats
 
     def _write_meta(self) -> None:
-        meta = self.root / "meta"
+        meta = self.root / META_NEXT
+        shutil.rmtree(meta, ignore_errors=True)
         _atomic_write_table(meta / "tasks.parquet", _tasks_table(self._tasks))
         # every key of every row: from_pylist alone takes the columns of the first row and would drop
         # a metadata field that only later (e.g. resumed) episodes carry
         keys = list(dict.fromkeys(k for row in self._episodes for k in row))
-        _atomic_write_table(self.root / EPISODES_PATH, pa.Table.from_pylist([{k: row.get(k) for k in keys} for row in self._episodes]))
+        _atomic_write_table(meta / META_EPISODES, pa.Table.from_pylist([{k: row.get(k) for k in keys} for row in self._episodes]))
         stats: dict[str, Any] = {
             "observation.state": _vector_stats(np.concatenate(self._state)),
             "action": _vector_stats(np.concatenate(self._action)),
@@ -349,6 +385,7 @@ class LeRobotWriter:
             "features": self._features(),
         }
         _atomic_write_json(meta / "info.json", info)
+        _commit_dir(meta, self.root / "meta", META_FILES)
 
     def _load_existing(self) -> None:
         ds = LeRobotDataset(self.root)
@@ -372,6 +409,7 @@ class LeRobotWriter:
                 p.unlink()
 
     def _remove_partials(self) -> None:
+        shutil.rmtree(self.root / META_NEXT, ignore_errors=True)
         if self.root.exists():
             for p in self.root.rglob("*.partial"):
                 p.unlink()

@@ -144,7 +144,11 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
         bar = tqdm(total=episodes, initial=writer.num_episodes, desc=f"record {task}", unit="ep", dynamic_ncols=True)
     failed, planning_errors, sim_seconds, t0 = [], {}, 0.0, time.time()
     pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker) if workers > 1 and need > 0 else None
+    caller_threads = None  # in-process driving borrows the caller's torch threads and gives them back
     if pool is None and driver is not None:
+        import torch
+
+        caller_threads = torch.get_num_threads()
         _init_worker()  # one thread for the driver's policy here too: torch's default thrashes beside other jobs
     try:
         results = pool.imap(record_one, jobs) if pool else map(record_one, jobs)
@@ -163,6 +167,8 @@ def record(task: str, episodes: int, out: str, workers: int = 1, seed: int = 0, 
     finally:
         if pool:
             pool.terminate()
+        if caller_threads is not None:
+            torch.set_num_threads(caller_threads)
         if bar is not None:
             bar.close()
     summary = {"task": task, "episodes": writer.num_episodes, "frames": writer.num_frames, "failed_seeds": failed,
