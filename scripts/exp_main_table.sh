@@ -49,6 +49,7 @@ EPISODES=${EPISODES:-100}
 SELECT=${SELECT:-30}
 POOL=${POOL:-4}
 STEPS_P=${STEPS_P:-1500}
+THREADS_A=${THREADS_A:-2}  # torch threads for stage A and A2 (1 beside other runs: two threads thrash on a busy CPU)
 mkdir -p "$RUNS/eval"
 . "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant, front camera), PY
 DS=$RUNS/${TAG}_ds$SFX
@@ -122,7 +123,7 @@ fi
 SEED_A=$SEED
 [ -f "$A/last/config.json" ] && SEED_A=$(json_get "$A/last/config.json" extra train seed)
 # shellcheck disable=SC2086  # $A_FLAGS is a list of flags
-[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $A_FLAGS --seed "$SEED_A" --threads 2 --out "$A" > "$A.log" 2>&1
+[ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $A_FLAGS --seed "$SEED_A" --threads "$THREADS_A" --out "$A" > "$A.log" 2>&1
 EVAL="--task $SIM_TASK $TASK_OPTS --workers 2 --no-progress --interval 5"
 # check NAME RUN: the single-frame RUN on the selection seeds into $RUNS/eval/sel_<prefix>NAME<seed> (skipped when done)
 check() {
@@ -133,7 +134,7 @@ check "${KP}a" "$A"
 if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one more cosine cycle) before the stages
   A2=$RUNS/${PRE}${KP}${SP}a2_t1$SFX
   # shellcheck disable=SC2086  # $SD_FLAGS and $FA_FLAGS are lists of flags
-  [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SD_FLAGS $FA_FLAGS --threads 2 --frames 1 --steps "$STEPS_A2" \
+  [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SD_FLAGS $FA_FLAGS --threads "$THREADS_A" --frames 1 --steps "$STEPS_A2" \
       --lr 5e-4 --warmup 20 --val-every 1000 --save-every 1000 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
   check "${KP}${SP}a2" "$A2"
   A=$A2
