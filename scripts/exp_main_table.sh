@@ -9,7 +9,7 @@
 #  A) a single-frame model (T=1) from scratch, $STEPS_A steps, shared by every T (the paper fine-tunes
 #     StreamPI from a single-frame model), checked on the selection seeds 300000.. ($SELECT episodes);
 #     STEPS_A2=N trains it N steps more (runs <prefix>a2_t1; with FOCUS_A's focus and the later stages' state
-#     dropout) and the stages start from that instead (their runs are named as without A2: use another run_dir);
+#     dropout) and the stages start from that instead (their runs and cells get a2: <prefix>a2b_*, a2_t*);
 #  B) from A, each T for $STEPS_B steps with the paper's sampling: history gaps delta ~ U{3..7} and temporal
 #     masking of the earliest k ~ U{0..T-1} frames (the train defaults);
 #  E) evaluation on seeds 100000.. ($EPISODES episodes per cell), policy every 5 frames (sliding cache);
@@ -131,28 +131,29 @@ check() {
       --episodes "$SELECT" --seed 300000 --out "$RUNS/eval/sel_$PRE$1$SFX"
 }
 check "${KP}a" "$A"
+A2M=""
 if [ "$STEPS_A2" != 0 ]; then  # A2: the single-frame model trained longer (one more cosine cycle) before the stages
   A2=$RUNS/${PRE}${KP}${SP}a2_t1$SFX
   # shellcheck disable=SC2086  # $SD_FLAGS and $FA_FLAGS are lists of flags
   [ -f "$A2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $SD_FLAGS $FA_FLAGS --threads "$THREADS_A" --frames 1 --steps "$STEPS_A2" \
       --lr 5e-4 --warmup 20 --val-every 1000 --save-every 1000 --init "$A/final" --resume --out "$A2" > "$A2.log" 2>&1
   check "${KP}${SP}a2" "$A2"
-  A=$A2
+  A=$A2 A2M=a2  # every later run and cell name carries a2 (before session 22 they did not: the cup and pen tasks)
 fi
 
 # STEPS_B other than 1500 names the B runs and cells b<steps> (runs <prefix>b3000_t5, cells ..._b3000_t5; DAgger
 # rounds after it b3000dg<k>): a longer stage B is a different model from the same A, not a resumed one
 BL=$([ "$STEPS_B" = 1500 ] || echo "$STEPS_B")
-INIT=$A B=${PRE}${KP}${SP}b$BL C="$CK${SP:+${SP}_}${BL:+b${BL}_}" POOL_FLAGS=""
+INIT=$A B=${PRE}${KP}${SP}${A2M}b$BL C="$CK${SP:+${SP}_}${A2M:+${A2M}_}${BL:+b${BL}_}" POOL_FLAGS=""
 if [ "$POOL" != 4 ]; then
   POOL_FLAGS="--overrides ${MODEL/vision__pool=4/vision__pool=$POOL}"  # argparse keeps the last --overrides
-  AP=$RUNS/${PRE}${KP}${SP}ap${POOL}_t1$SFX
+  AP=$RUNS/${PRE}${KP}${SP}${A2M}ap${POOL}_t1$SFX
   # shellcheck disable=SC2086  # $POOL_FLAGS is a list of flags
   [ -f "$AP/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS $SD_FLAGS --threads 2 --frames 1 \
       --steps "$STEPS_P" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume \
       --out "$AP" > "$AP.log" 2>&1
-  check "${KP}${SP}ap$POOL" "$AP"
-  INIT=$AP B=${PRE}${KP}${SP}bp$POOL$BL C=$CK${SP:+${SP}_}p${POOL}_${BL:+b${BL}_}
+  check "${KP}${SP}${A2M}ap$POOL" "$AP"
+  INIT=$AP B=${PRE}${KP}${SP}${A2M}bp$POOL$BL C=$CK${SP:+${SP}_}${A2M:+${A2M}_}p${POOL}_${BL:+b${BL}_}
 fi
 
 # stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done;
@@ -193,13 +194,13 @@ case " ${VARIANTS:-} " in *" nm "*) cell "${C}nmx1" "${B}_nm$SFX" 1 sliding ;; e
 PREV=$B PREV_DS=$DS
 for K in $(seq 1 "${DAGGER:-0}"); do
   [ -f "$RUNS/${PREV}_t5$SFX/final/model.safetensors" ] || { echo "DAgger round $K needs the T=5 model ${PREV}_t5$SFX" >&2; exit 1; }
-  DG=${PRE}${KP}${SP}${BL:+b$BL}dg$K DSK=$RUNS/${TAG}${KP}${SP}${BL:+b$BL}_dagger$K$SFX
+  DG=${PRE}${KP}${SP}${A2M}${BL:+b$BL}dg$K DSK=$RUNS/${TAG}${KP}${SP}${A2M}${BL:+b$BL}_dagger$K$SFX
   if [ ! -f "$DSK/.done" ]; then
     [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
     n=$(( $(json_get "$PREV_DS/meta/info.json" total_episodes) + ${DAGGER_EPS:-120} ))
     $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes "$n" --out "$DSK" --workers 2 --resume \
         --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
-        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${KP}${SP}${BL:+b$BL}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
+        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${KP}${SP}${A2M}${BL:+b$BL}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
   fi
   for T in $TS; do
     INIT=$RUNS/${PREV}_t$T$SFX stage "$RUNS/${DG}_t$T$SFX" "$T" "${STEPS_D:-$STEPS_B}" --dataset "$DSK"
