@@ -13,7 +13,8 @@ export MUJOCO_GL=${MUJOCO_GL:-egl}  # cells recorded before an outcome field exi
 EVALS=""
 LOGS=""
 for sfx in "" _s1; do
-  for p in "" p2_ k_ k_s1_ s1_ k_sa1_ k_sa1_s1_ k_sa1_f_s1_ k_sa1_x_s1_ k_sa1_f_x12_s1_ k_sa1_f_x12_s1_b3000_; do  # 9 tokens per view; POOL=2: 36; KEYPOINTS=1 (k_), STATE_DROPOUT=1 (s1_), FOCUS_A (f_), SCREEN_A (x_; in two rounds: x12_), STEPS_B=3000 (b3000_)
+  for p in "" p2_ k_ k_s1_ s1_ k_sa1_ k_sa1_s1_ k_sa1_f_s1_ k_sa1_x_s1_ k_sa1_f_x12_s1_ k_sa1_f_x12_s1_b3000_ \
+           k_sa1_f_x12_s1_a2_b3000_; do  # 9 tokens per view; POOL=2: 36; KEYPOINTS=1 (k_), STATE_DROPOUT=1 (s1_), FOCUS_A (f_), SCREEN_A (x_; in two rounds: x12_), STEPS_A2 (a2_), STEPS_B=3000 (b3000_)
     # *_more: more episodes of a cell, later seeds; dec_*: the rolling ball's decision-frame stage;
     # t5x10: the T=5 model run with 10 frames; t5j: with test-time interval jitter (delta ~ U{3..7}); bl_t1: stage B's T=1 model trained longer; a_t1 / wa_t1: stage A
     # and the hidden ball's stage A with every width doubled (run hw_a_t1); nm(x1): the variant
@@ -38,7 +39,8 @@ for sfx in "" _s1; do
   for d in a_t1 a2_t1 b_t1 b_t3 b_t5 b_causal b_d1 b_nm ap2_t1 bp2_t1 bp2_t3 bp2_t5 bp2_causal bp2_d1 $DG_RUNS \
            dec1_t1 dec1_t5 dec_t1 dec_t5 bl_t1 ka_t1 ks1a2_t1 ks1b_t1 ks1b_t3 ks1b_t5 s1a2_t1 ksa1a_t1 ksa1s1b_t1 ksa1s1b_t3 ksa1s1b_t5 \
            ksa1fa_t1 ksa1fs1b_t1 ksa1fs1b_t3 ksa1fs1b_t5 ksa1xa_t1 ksa1xs1b_t1 ksa1xs1b_t3 ksa1xs1b_t5 \
-           ksa1fx12a_t1 ksa1fx12s1b_t1 ksa1fx12s1b_t3 ksa1fx12s1b_t5 ksa1fx12s1b3000_t1 ksa1fx12s1b3000_t5; do
+           ksa1fx12a_t1 ksa1fx12s1b_t1 ksa1fx12s1b_t3 ksa1fx12s1b_t5 ksa1fx12s1b3000_t1 ksa1fx12s1b3000_t5 \
+           ksa1fx12s1a2_t1 ksa1fx12s1a2b3000_t1 ksa1fx12s1a2b3000_t5; do
     [ -f "$RUNS/$PRE$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$PRE$d$sfx/train_log.jsonl"
   done
   # the hidden ball's wide stage A (session 14: every width doubled, /work/runs9/wide_chain.sh)
