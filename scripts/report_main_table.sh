@@ -40,7 +40,7 @@ for sfx in "" _s1; do
            dec1_t1 dec1_t5 dec_t1 dec_t5 bl_t1 ka_t1 ks1a2_t1 ks1b_t1 ks1b_t3 ks1b_t5 s1a2_t1 ksa1a_t1 ksa1s1b_t1 ksa1s1b_t3 ksa1s1b_t5 \
            ksa1fa_t1 ksa1fs1b_t1 ksa1fs1b_t3 ksa1fs1b_t5 ksa1xa_t1 ksa1xs1b_t1 ksa1xs1b_t3 ksa1xs1b_t5 \
            ksa1fx12a_t1 ksa1fx12s1b_t1 ksa1fx12s1b_t3 ksa1fx12s1b_t5 ksa1fx12s1b3000_t1 ksa1fx12s1b3000_t5 \
-           ksa1fx12s1a2_t1 ksa1fx12s1a2b3000_t1 ksa1fx12s1a2b3000_t5; do
+           ksa1fx12s1a2_t1 ksa1fx12s1a2b3000_t1 ksa1fx12s1a2b3000_t3 ksa1fx12s1a2b3000_t5; do
     [ -f "$RUNS/$PRE$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$PRE$d$sfx/train_log.jsonl"
   done
   # the hidden ball's wide stage A (session 14: every width doubled, /work/runs9/wide_chain.sh)

@@ -93,11 +93,12 @@ ROWS = (
         "moves beyond the noise (T=1 15:15 / 12:12, T=5 21:15 / 13:11); the T=5 models run with one frame score "
         "34 / 31 %; T=3 not run"),
     Row("rolling ball, hidden, stage B 3000 steps from a stage A trained 3000 steps longer", "rolling_ball_hidden",
-        {1: ("h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t1_s1"), 5: ("h_ksa1fx12s1a2b3000_t5", "h_ksa1fx12s1a2b3000_t5_s1")},
+        {1: ("h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t1_s1"), 3: ("h_ksa1fx12s1a2b3000_t3", "h_ksa1fx12s1a2b3000_t3_s1"),
+         5: ("h_ksa1fx12s1a2b3000_t5", "h_ksa1fx12s1a2b3000_t5_s1")},
         "the stage-B-3000 row's screened stage A trained 3000 steps more, focused and without the state (STEPS_A2=3000), "
         "before stage B: it aims at the ball in sight up to twice as steeply (seed 0's slope 0.21 to 0.42), its T=5 model "
         "aims more from memory (0.33 to 0.41), but the gap stays: over 300 episodes per cell +18 / +23, pooled +20 "
-        "(95 % interval 16-25); against the stage-B-3000 row T=5 49:41 / 50:30; T=3 not run"),
+        "(95 % interval 16-25); against the stage-B-3000 row T=5 49:41 / 50:30; T=3 on seed 0 only"),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
