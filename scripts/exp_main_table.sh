@@ -9,7 +9,7 @@
 #  A) a single-frame model (T=1) from scratch, $STEPS_A steps, shared by every T (the paper fine-tunes
 #     StreamPI from a single-frame model), checked on the selection seeds 300000.. ($SELECT episodes);
 #     STEPS_A2=N trains it N steps more (runs <prefix>a2_t1; with FOCUS_A's focus and the later stages' state
-#     dropout) and the stages start from that instead (their runs and cells get a2: <prefix>a2b_*, a2_t*);
+#     dropout) and the stages start from that instead (later runs and cells carry a2: <prefix>...a2b<steps>_t<T>, ...a2_b<steps>_t<T>);
 #  B) from A, each T for $STEPS_B steps with the paper's sampling: history gaps delta ~ U{3..7} and temporal
 #     masking of the earliest k ~ U{0..T-1} frames (the train defaults);
 #  E) evaluation on seeds 100000.. ($EPISODES episodes per cell), policy every 5 frames (sliding cache);
