@@ -144,16 +144,17 @@ fi
 # STEPS_B other than 1500 names the B runs and cells b<steps> (runs <prefix>b3000_t5, cells ..._b3000_t5; DAgger
 # rounds after it b3000dg<k>): a longer stage B is a different model from the same A, not a resumed one
 BL=$([ "$STEPS_B" = 1500 ] || echo "$STEPS_B")
-INIT=$A B=${PRE}${KP}${SP}${A2M}b$BL C="$CK${SP:+${SP}_}${A2M:+${A2M}_}${BL:+b${BL}_}" POOL_FLAGS=""
+RK=$KP$SP$A2M CP=$CK${SP:+${SP}_}${A2M:+${A2M}_}  # every later run's markers, every later cell's prefix
+INIT=$A B=${PRE}${RK}b$BL C="$CP${BL:+b${BL}_}" POOL_FLAGS=""
 if [ "$POOL" != 4 ]; then
   POOL_FLAGS="--overrides ${MODEL/vision__pool=4/vision__pool=$POOL}"  # argparse keeps the last --overrides
-  AP=$RUNS/${PRE}${KP}${SP}${A2M}ap${POOL}_t1$SFX
+  AP=$RUNS/${PRE}${RK}ap${POOL}_t1$SFX
   # shellcheck disable=SC2086  # $POOL_FLAGS is a list of flags
   [ -f "$AP/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $POOL_FLAGS $SD_FLAGS --threads 2 --frames 1 \
       --steps "$STEPS_P" --lr 5e-4 --warmup 20 --val-every 500 --save-every 500 --init "$A/final" --resume \
       --out "$AP" > "$AP.log" 2>&1
-  check "${KP}${SP}${A2M}ap$POOL" "$AP"
-  INIT=$AP B=${PRE}${KP}${SP}${A2M}bp$POOL$BL C=$CK${SP:+${SP}_}${A2M:+${A2M}_}p${POOL}_${BL:+b${BL}_}
+  check "${RK}ap$POOL" "$AP"
+  INIT=$AP B=${PRE}${RK}bp$POOL$BL C=${CP}p${POOL}_${BL:+b${BL}_}
 fi
 
 # stage OUT FRAMES STEPS [train flags...]: one run from $INIT in the background (skipped when OUT is done;
@@ -194,13 +195,13 @@ case " ${VARIANTS:-} " in *" nm "*) cell "${C}nmx1" "${B}_nm$SFX" 1 sliding ;; e
 PREV=$B PREV_DS=$DS
 for K in $(seq 1 "${DAGGER:-0}"); do
   [ -f "$RUNS/${PREV}_t5$SFX/final/model.safetensors" ] || { echo "DAgger round $K needs the T=5 model ${PREV}_t5$SFX" >&2; exit 1; }
-  DG=${PRE}${KP}${SP}${A2M}${BL:+b$BL}dg$K DSK=$RUNS/${TAG}${KP}${SP}${A2M}${BL:+b$BL}_dagger$K$SFX
+  DG=${PRE}${RK}${BL:+b$BL}dg$K DSK=$RUNS/${TAG}${RK}${BL:+b$BL}_dagger$K$SFX
   if [ ! -f "$DSK/.done" ]; then
     [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
     n=$(( $(json_get "$PREV_DS/meta/info.json" total_episodes) + ${DAGGER_EPS:-120} ))
     $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes "$n" --out "$DSK" --workers 2 --resume \
         --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
-        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${KP}${SP}${A2M}${BL:+b$BL}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
+        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${RK}${BL:+b$BL}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
   fi
   for T in $TS; do
     INIT=$RUNS/${PREV}_t$T$SFX stage "$RUNS/${DG}_t$T$SFX" "$T" "${STEPS_D:-$STEPS_B}" --dataset "$DSK"
