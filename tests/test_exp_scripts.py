@@ -1,0 +1,132 @@
+"""scripts/exp_main_table.sh names its runs and cells from the env settings, and the committed result pages and
+scripts/report_main_table.sh find them by those names. These tests run the script with a stand-in python
+(tests/fake_experiment_py.py: no training, no simulator) and pin the names and the chain of checkpoints that
+the committed commands produce."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+FAKE = Path(__file__).with_name("fake_experiment_py.py")
+
+# session 19-22's hidden-ball recipe (docs/results/rolling_ball_hidden.md): focused, screened stage A without the state
+HIDDEN_RECIPE = {"KEYPOINTS": "1", "STATE_DROPOUT_A": "1", "STATE_DROPOUT": "1", "FOCUS_A": "0:12:4",
+                 "SCREEN_STEPS": "1000 2000", "SCREEN_A": "3 4 5", "STEPS_B": "3000"}
+
+
+def run_script(tmp_path: Path, task: str, seed: int, ts: str, **env: str) -> list[dict]:
+    """Runs exp_main_table.sh TASK RUNS SEED TS with ``env`` and returns the stand-in's log, one dict per command."""
+    runs, log = tmp_path / "runs", tmp_path / "log.jsonl"
+    full_env = {**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(log), **env}
+    subprocess.run(["bash", str(REPO / "scripts/exp_main_table.sh"), task, str(runs), str(seed), *ts.split()],
+                   cwd=REPO, env=full_env, check=True, capture_output=True, text=True, timeout=120)
+    entries = [json.loads(line) for line in log.read_text().splitlines()]
+    for e in entries:  # names relative to the run directory (pick-looking prints its pick: no --out)
+        e["out"] = e["out"] and os.path.relpath(e["out"], runs)
+    return entries
+
+
+def outs(entries: list[dict], command: str) -> set[str]:
+    return {e["out"] for e in entries if e["command"] == command}
+
+
+def arg(entry: dict, name: str) -> str:
+    values = [entry["args"][i + 1] for i, a in enumerate(entry["args"][:-1]) if a == name]
+    return values[-1]
+
+
+def by_out(entries: list[dict], out: str) -> dict:
+    (entry,) = [e for e in entries if e["out"] == out]
+    return entry
+
+
+def test_hidden_ball_recipe_with_a2_names_every_run_and_cell_a2(tmp_path: Path) -> None:
+    """Session 22's command (STEPS_A2=3000): the names in the committed page, and stage B starts from A2."""
+    log = run_script(tmp_path, "rolling_ball_hidden", 0, "1 3 5", **HIDDEN_RECIPE, STEPS_A2="3000")
+    assert outs(log, "record") == {"rbh_ds"}
+    assert outs(log, "train") == {
+        "h_ksa1fx12a_t1_i3", "h_ksa1fx12a_t1_i4", "h_ksa1fx12a_t1_i5",  # the screen's candidates
+        "h_ksa1fx12a_t1", "h_ksa1fx12s1a2_t1",  # A (the pick trained on) and A2
+        "h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t3", "h_ksa1fx12s1a2b3000_t5"}
+    prefix = "eval/rbh_k_sa1_f_x12_s1_a2_b3000_"
+    assert outs(log, "eval") == {"eval/sel_h_ksa1fx12a", "eval/sel_h_ksa1fx12s1a2",
+                                 *(prefix + c for c in ("t1", "t3", "t5", "t5x1", "t5x3", "t5t"))}
+    a2 = by_out(log, "h_ksa1fx12s1a2_t1")
+    assert arg(a2, "--init").endswith("runs/h_ksa1fx12a_t1/final")
+    assert arg(a2, "--focus") == "0:12:4" and arg(a2, "--state-dropout") == "1"
+    for t in (1, 3, 5):
+        b = by_out(log, f"h_ksa1fx12s1a2b3000_t{t}")
+        assert arg(b, "--init").endswith("runs/h_ksa1fx12s1a2_t1/final") and arg(b, "--frames") == str(t)
+        assert arg(b, "--steps") == "3000"
+    # the screen: two rounds, the better half (2 of 3) on to step 2000, A goes on with its pick's training seed
+    stops = [(e["out"], arg(e, "--stop-at")) for e in log if e["command"] == "train" and "--stop-at" in e["args"]]
+    assert sorted(stops) == [("h_ksa1fx12a_t1_i3", "1000"), ("h_ksa1fx12a_t1_i3", "2000"), ("h_ksa1fx12a_t1_i4", "1000"),
+                             ("h_ksa1fx12a_t1_i4", "2000"), ("h_ksa1fx12a_t1_i5", "1000")]
+    assert arg(by_out(log, "h_ksa1fx12a_t1"), "--seed") == "3"
+
+
+def test_dagger_round_on_seed_1_names_its_data_runs_and_cells(tmp_path: Path) -> None:
+    """Session 21's DAgger round (no A2): the stage-B names without a2, each T fine-tuned from its own stage B."""
+    log = run_script(tmp_path, "rolling_ball_hidden", 1, "1 5", **HIDDEN_RECIPE, DAGGER="1", STEPS_D="1500", CROSS="0")
+    assert outs(log, "record") == {"rbh_ds_s1", "rbhksa1fx12s1b3000_dagger1_s1"}
+    dg = by_out(log, "rbhksa1fx12s1b3000_dagger1_s1")
+    # a copy of stage B's 240 episodes, resumed to 120 more, driven by stage B's T=5 model
+    assert arg(dg, "--driver").endswith("runs/h_ksa1fx12s1b3000_t5_s1/final") and arg(dg, "--episodes") == "360"
+    assert arg(dg, "--seed") == "15000"
+    assert {"h_ksa1fx12s1b3000_t1_s1", "h_ksa1fx12s1b3000_t5_s1", "h_ksa1fx12s1b3000dg1_t1_s1",
+            "h_ksa1fx12s1b3000dg1_t5_s1"} <= outs(log, "train")
+    for t in (1, 5):
+        run = by_out(log, f"h_ksa1fx12s1b3000dg1_t{t}_s1")
+        assert arg(run, "--init").endswith(f"runs/h_ksa1fx12s1b3000_t{t}_s1/final")
+        assert arg(run, "--dataset").endswith("runs/rbhksa1fx12s1b3000_dagger1_s1") and arg(run, "--steps") == "1500"
+    prefix = "eval/rbh_s1_k_sa1_f_x12_s1_b3000_"
+    assert {e for e in outs(log, "eval") if e.startswith(prefix)} == {
+        prefix + c for c in ("t1", "t5", "dg1_t1", "dg1_t5", "dg1_t5x1")}
+
+
+@pytest.mark.parametrize("pool, run_mark, cell_mark", [("4", "b", ""), ("2", "bp2", "p2_")])
+def test_plain_task_names_ablations_and_pooling(tmp_path: Path, pool: str, run_mark: str, cell_mark: str) -> None:
+    """No markers (the rolling ball came first: no run prefix), with the ablation variants, and with POOL=2."""
+    log = run_script(tmp_path, "rolling_ball", 0, "1 5", VARIANTS="causal d1 nm", POOL=pool)
+    expected = {"a_t1", f"{run_mark}_t1", f"{run_mark}_t5", f"{run_mark}_causal", f"{run_mark}_d1", f"{run_mark}_nm"}
+    assert outs(log, "train") == expected | ({"ap2_t1"} if pool == "2" else set())
+    cells = ("t1", "t5", "t5x1", "t5x3", "t5t", "causal", "d1", "nm", "nmx1")
+    assert {e for e in outs(log, "eval") if not e.startswith("eval/sel_")} == {f"eval/rball_{cell_mark}{c}" for c in cells}
+    assert arg(by_out(log, f"{run_mark}_d1"), "--delta") == "1"
+    nm = by_out(log, f"{run_mark}_nm")
+    assert arg(nm, "--interval") == "fixed" and arg(nm, "--delta") == "5" and arg(nm, "--mask") == "none"
+    assert arg(by_out(log, f"{run_mark}_causal"), "--intra-unit") == "causal"
+
+
+def test_report_collects_every_cell_and_run_of_the_recipe(tmp_path: Path) -> None:
+    """scripts/report_main_table.sh keeps its own lists of cell and run names: each name the recipes above make is on
+    them (the candidates of the screen are not: one of them is copied to A)."""
+    made = run_script(tmp_path, "rolling_ball_hidden", 0, "1 3 5", **HIDDEN_RECIPE, STEPS_A2="3000")
+    made += run_script(tmp_path, "rolling_ball_hidden", 1, "1 5", **HIDDEN_RECIPE, DAGGER="2", CROSS="0")
+    log, runs = tmp_path / "log.jsonl", tmp_path / "runs"
+    log.write_text("")
+    subprocess.run(["bash", str(REPO / "scripts/report_main_table.sh"), "rolling_ball_hidden", str(runs)], cwd=REPO,
+                   env={**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(log)}, check=True, timeout=60)
+    (entry,) = [json.loads(line) for line in log.read_text().splitlines()]
+    args = entry["args"]
+    evals = {os.path.relpath(p, runs) for p in args[args.index("--eval") + 1: args.index("--train-log")]}
+    logs = {os.path.relpath(p, runs) for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    cells = {e["out"] + ".json" for e in made if e["command"] == "eval" and not e["out"].startswith("eval/sel_")}
+    trained = {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train" and "_i" not in e["out"]}
+    assert cells - evals == set() and trained - logs == set()
+    assert evals <= cells and logs <= trained  # nothing else is in the run directory
+
+
+def test_rerun_skips_everything_already_done(tmp_path: Path) -> None:
+    """The script resumes: a second run over the same directory trains and evaluates nothing again."""
+    first = run_script(tmp_path, "rolling_ball_hidden", 0, "1 5", **HIDDEN_RECIPE, STEPS_A2="3000")
+    (tmp_path / "log.jsonl").unlink()
+    (tmp_path / "log.jsonl").touch()
+    again = run_script(tmp_path, "rolling_ball_hidden", 0, "1 5", **HIDDEN_RECIPE, STEPS_A2="3000")
+    assert first and [e["command"] for e in again] == []
