@@ -27,6 +27,7 @@ class Row:
     runs: dict[int, tuple[str, ...]]  # T -> the run of training seed 0, 1, ...
     setup: str = ""
     delta: int = 5  # the policy spacing (history gap) of the table's cells; a page may hold cells at others
+    noise: float = 1.0  # the scale of the flow's starting noise in the table's cells (eval --noise-scale)
     not_run: str = "not run"  # what the table says while the results file is missing
 
 
@@ -98,7 +99,14 @@ ROWS = (
         "the stage-B-3000 row's screened stage A trained 3000 steps more, focused and without the state (STEPS_A2=3000), "
         "before stage B: it aims at the ball in sight up to twice as steeply (seed 0's slope 0.21 to 0.42), its T=5 model "
         "aims more from memory (0.33 to 0.41), but the gap stays: over 300 episodes per cell +18 / +23, pooled +20 "
-        "(95 % interval 16-25); against the stage-B-3000 row T=5 49:41 / 50:30; T=3 on seed 0 only"),
+        "(95 % interval 16-25); against the stage-B-3000 row T=5 49:41 / 50:30"),
+    Row("rolling ball, hidden, the row above with one deterministic chunk per input (noise scale 0)", "rolling_ball_hidden",
+        {1: ("h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t1_s1"), 5: ("h_ksa1fx12s1a2b3000_t5", "h_ksa1fx12s1a2b3000_t5_s1")},
+        "the row above's T=1 and T=5 models evaluated with the flow's starting noise at scale 0 (eval --noise-scale 0), "
+        "the test-time setting with the widest mean gap on the selection seeds 300000-300099 (+27, scale 1 +20; 7 or 10 "
+        "frames, a policy call every 6 or 7 frames and scale 0.5 did not widen it); over 300 episodes per cell +16 / +33, "
+        "pooled +24 (95 % interval 19-29). It widens because T=1 loses more without the noise than T=5 does: against "
+        "scale 1, T=1 -6 / -6 points, T=5 -8 / +4; T=3 not run", noise=0.0),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
@@ -108,14 +116,15 @@ ROWS = (
 )
 
 
-def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5) -> dict | None:
-    """The first cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift, the flow's
-    own noise), policy every ``delta`` frames, sliding unless T=1."""
+def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: float = 1.0) -> dict | None:
+    """The first cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift, a fresh
+    noise draw per chunk at scale ``noise``: 1 is the flow's own), policy every ``delta`` frames, sliding unless T=1."""
     for c in cells:
         label = c["label"]
         if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label:
             continue
-        if re.search(r", noise \d|fixed noise", label):  # a sampling check, not the cell
+        scale = re.search(r", noise (\d[\d.]*)", label)  # the experiments report names a scale other than 1
+        if (float(scale.group(1)) if scale else 1.0) != noise or "fixed noise" in label:
             continue
         if not re.search(rf" δ={delta}(?!\d)", label):  # also leaves out test-time jitter (δ~U{3..7})
             continue
@@ -137,7 +146,7 @@ def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict
             continue
         cells = json.loads(path.read_text())["cells"]
         for frames, runs in row.runs.items():
-            found = [find_cell(cells, run, frames, row.delta) for run in runs]
+            found = [find_cell(cells, run, frames, row.delta, row.noise) for run in runs]
             entry["by_T"][str(frames)] = [None if c is None else {"run": run, "successes": c["successes"], "episodes": c["episodes"],
                                                                   "wilson95": c["wilson95"], "seeds": c["seeds"],
                                                                   **({"outcomes": c["outcomes"]} if "outcomes" in c else {})}

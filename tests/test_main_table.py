@@ -29,6 +29,8 @@ def test_find_cell_takes_the_plain_cell_at_the_trained_T():
     assert find_cell(CELLS, "b_t1_s1", 1)["successes"] == 20  # at T=1 either cache is the same model
     assert find_cell(CELLS, "b_t3", 3) is None
     assert find_cell(CELLS, "b_t5", 5, delta=7)["successes"] == 95
+    assert find_cell(CELLS, "b_t5", 5, noise=0.0)["successes"] == 94  # a row whose cells ran at another noise scale
+    assert find_cell(CELLS, "b_t5", 5, noise=0.5) is None and find_cell(CELLS, "b_t1", 1, noise=0.0) is None
 
 
 def test_table_rows_gap_and_missing_task(tmp_path):
