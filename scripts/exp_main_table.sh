@@ -25,7 +25,8 @@
 #     moves the arms (sliding cache, every 5 frames) and the expert's chunks are the labels (record --driver), adds
 #     them to the previous round's data, and fine-tunes every T from its own previous stage for $STEPS_D steps
 #     (default $STEPS_B) on it: the same data and steps for every T; runs <prefix>dg<k>_t<T>, cells dg<k>_t<T>
-#     and the T=5 model at T=1 (dg<k>_t5x1: does it use its history?).
+#     and the T=5 model at T=1 (dg<k>_t5x1: does it use its history?); fine-tunes other than 1500 steps add d<steps>
+#     to the round's runs, cells and data (dg<k>d<steps>, _dagger<k>d<steps>).
 # PERTURB sets the recording's joint noise (default 0.02 rad). KEYPOINTS=1 adds the vision tower's keypoint readout
 # (streampi/model/vision.py) to every stage's model: runs <prefix>k..., cells k_...
 # ("vision__keypoints" in the overrides), on the same data.
@@ -193,21 +194,24 @@ case " ${VARIANTS:-} " in *" nm "*) cell "${C}nmx1" "${B}_nm$SFX" 1 sliding ;; e
 
 # D: DAgger rounds (DAGGER=K), each from the previous stage: B, then dg1, dg2, ...
 PREV=$B PREV_DS=$DS
+STEPS_D=${STEPS_D:-$STEPS_B}
+DL=$([ "$STEPS_D" = 1500 ] || echo "$STEPS_D")  # as BL: a round of other steps is another model, not a resumed one
 for K in $(seq 1 "${DAGGER:-0}"); do
   [ -f "$RUNS/${PREV}_t5$SFX/final/model.safetensors" ] || { echo "DAgger round $K needs the T=5 model ${PREV}_t5$SFX" >&2; exit 1; }
-  DG=${PRE}${RK}${BL:+b$BL}dg$K DSK=$RUNS/${TAG}${RK}${BL:+b$BL}_dagger$K$SFX
+  DGM=dg$K${DL:+d$DL}  # the round's marker
+  DG=${PRE}${RK}${BL:+b$BL}$DGM DSK=$RUNS/${TAG}${RK}${BL:+b$BL}_dagger$K${DL:+d$DL}$SFX
   if [ ! -f "$DSK/.done" ]; then
     [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
     n=$(( $(json_get "$PREV_DS/meta/info.json" total_episodes) + ${DAGGER_EPS:-120} ))
     $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes "$n" --out "$DSK" --workers 2 --resume \
         --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
-        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${RK}${BL:+b$BL}record_dg$K$SFX.log" 2>&1 && touch "$DSK/.done"
+        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${RK}${BL:+b$BL}record_$DGM$SFX.log" 2>&1 && touch "$DSK/.done"
   fi
   for T in $TS; do
-    INIT=$RUNS/${PREV}_t$T$SFX stage "$RUNS/${DG}_t$T$SFX" "$T" "${STEPS_D:-$STEPS_B}" --dataset "$DSK"
+    INIT=$RUNS/${PREV}_t$T$SFX stage "$RUNS/${DG}_t$T$SFX" "$T" "$STEPS_D" --dataset "$DSK"
   done
   wait
-  for T in $TS; do cell "${C}dg${K}_t$T" "${DG}_t$T$SFX" "$T" sliding; done
-  case " $TS " in *" 5 "*) cell "${C}dg${K}_t5x1" "${DG}_t5$SFX" 1 sliding ;; esac
+  for T in $TS; do cell "${C}${DGM}_t$T" "${DG}_t$T$SFX" "$T" sliding; done
+  case " $TS " in *" 5 "*) cell "${C}${DGM}_t5x1" "${DG}_t5$SFX" 1 sliding ;; esac
   PREV=$DG PREV_DS=$DSK
 done

@@ -90,6 +90,17 @@ def test_dagger_round_on_seed_1_names_its_data_runs_and_cells(tmp_path: Path) ->
         prefix + c for c in ("t1", "t5", "dg1_t1", "dg1_t5", "dg1_t5x1")}
 
 
+def test_dagger_rounds_of_other_steps_are_other_runs(tmp_path: Path) -> None:
+    """STEPS_D other than 1500 marks the round (d<steps>): its models are not the 1500-step ones, which the script
+    would otherwise take as done and skip."""
+    log = run_script(tmp_path, "rolling_ball_hidden", 0, "1 5", **HIDDEN_RECIPE, DAGGER="2", CROSS="0")  # STEPS_D = STEPS_B
+    assert {"rbhksa1fx12s1b3000_dagger1d3000", "rbhksa1fx12s1b3000_dagger2d3000"} <= outs(log, "record")
+    round2 = by_out(log, "h_ksa1fx12s1b3000dg2d3000_t5")
+    assert arg(round2, "--init").endswith("runs/h_ksa1fx12s1b3000dg1d3000_t5/final") and arg(round2, "--steps") == "3000"
+    assert arg(by_out(log, "rbhksa1fx12s1b3000_dagger2d3000"), "--driver").endswith("runs/h_ksa1fx12s1b3000dg1d3000_t5/final")
+    assert "eval/rbh_k_sa1_f_x12_s1_b3000_dg2d3000_t5x1" in outs(log, "eval")
+
+
 @pytest.mark.parametrize("pool, run_mark, cell_mark", [("4", "b", ""), ("2", "bp2", "p2_")])
 def test_plain_task_names_ablations_and_pooling(tmp_path: Path, pool: str, run_mark: str, cell_mark: str) -> None:
     """No markers (the rolling ball came first: no run prefix), with the ablation variants, and with POOL=2."""
@@ -108,7 +119,7 @@ def test_report_collects_every_cell_and_run_of_the_recipe(tmp_path: Path) -> Non
     """scripts/report_main_table.sh keeps its own lists of cell and run names: each name the recipes above make is on
     them (the candidates of the screen are not: one of them is copied to A)."""
     made = run_script(tmp_path, "rolling_ball_hidden", 0, "1 3 5", **HIDDEN_RECIPE, STEPS_A2="3000")
-    made += run_script(tmp_path, "rolling_ball_hidden", 1, "1 5", **HIDDEN_RECIPE, DAGGER="2", CROSS="0")
+    made += run_script(tmp_path, "rolling_ball_hidden", 1, "1 5", **HIDDEN_RECIPE, DAGGER="2", STEPS_D="1500", CROSS="0")
     log, runs = tmp_path / "log.jsonl", tmp_path / "runs"
     log.write_text("")
     subprocess.run(["bash", str(REPO / "scripts/report_main_table.sh"), "rolling_ball_hidden", str(runs)], cwd=REPO,
