@@ -20,9 +20,9 @@ for sfx in "" _s1; do
     # and the hidden ball's stage A with every width doubled (run hw_a_t1); nm(x1): the variant
     # without temporal masking (and run with one frame); _rs / _fx / _ns0 / _ns05: stage B's T=1 and T=5 cells
     # again with seeded noise / one noise draw per episode / noise scale 0 / 0.5 (the hidden ball's sampling checks;
-    # session 23's noise-scale-0 cells of the A2 recipe, chosen on the selection seeds, with *_ns0_more)
+    # session 23's noise-scale-0 cells of the A2 recipe, chosen on the selection seeds: *_ns0_more, t3_ns0, t5x1_ns0)
     for c in a_t1 a2_t1 wa_t1 t1 t3 t5 t5x1 t5x3 t5x10 t5t t5j causal d1 nm nmx1 t1_more t5_more dec_t1 dec_t5 dec_t5x1 bl_t1 \
-             t1_rs t5_rs t1_fx t5_fx t1_ns0 t5_ns0 t1_ns05 t5_ns05 t1_ns0_more t5_ns0_more; do
+             t1_rs t5_rs t1_fx t5_fx t1_ns0 t5_ns0 t1_ns05 t5_ns05 t1_ns0_more t5_ns0_more t3_ns0 t5x1_ns0; do
       [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
     done
   done

@@ -101,12 +101,14 @@ ROWS = (
         "aims more from memory (0.33 to 0.41), but the gap stays: over 300 episodes per cell +18 / +23, pooled +20 "
         "(95 % interval 16-25); against the stage-B-3000 row T=5 49:41 / 50:30"),
     Row("rolling ball, hidden, the row above with one deterministic chunk per input (noise scale 0)", "rolling_ball_hidden",
-        {1: ("h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t1_s1"), 5: ("h_ksa1fx12s1a2b3000_t5", "h_ksa1fx12s1a2b3000_t5_s1")},
-        "the row above's T=1 and T=5 models evaluated with the flow's starting noise at scale 0 (eval --noise-scale 0), "
+        {1: ("h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t1_s1"), 3: ("h_ksa1fx12s1a2b3000_t3", "h_ksa1fx12s1a2b3000_t3_s1"),
+         5: ("h_ksa1fx12s1a2b3000_t5", "h_ksa1fx12s1a2b3000_t5_s1")},
+        "the row above's models evaluated with the flow's starting noise at scale 0 (eval --noise-scale 0), "
         "the test-time setting with the widest mean gap on the selection seeds 300000-300099 (+27, scale 1 +20; 7 or 10 "
         "frames, a policy call every 6 or 7 frames and scale 0.5 did not widen it); over 300 episodes per cell +16 / +33, "
         "pooled +24 (95 % interval 19-29). It widens because T=1 loses more without the noise than T=5 does: against "
-        "scale 1, T=1 -6 / -6 points, T=5 -8 / +4; T=3 not run", noise=0.0),
+        "scale 1, T=1 -6 / -6 points, T=5 -8 / +4. The T=5 models run with one frame score 31 / 37 % (T=5 against "
+        "them 23:10 / 36:12)", noise=0.0),
     Row("cup into sleeve", "cup_sleeve", {1: ("cs_b_t1", "cs_b_t1_s1"), 3: ("cs_b_t3", "cs_b_t3_s1"), 5: ("cs_b_t5", "cs_b_t5_s1")},
         "front camera, δ=5; its page adds 200 episodes per T=1 / T=5 cell, where the gap closes; seed 1 ran on an AMD "
         "CPU, seed 0 on an Intel one (a first seed-1 run there had 0 / 5 / 10 %, its files lost: see its page)"),
