@@ -20,9 +20,9 @@ for sfx in "" _s1; do
     # and the hidden ball's stage A with every width doubled (run hw_a_t1); nm(x1): the variant
     # without temporal masking (and run with one frame); _rs / _fx / _ns0 / _ns05: stage B's T=1 and T=5 cells
     # again with seeded noise / one noise draw per episode / noise scale 0 / 0.5 (the hidden ball's sampling checks;
-    # session 23's noise-scale-0 cells of the A2 recipe, chosen on the selection seeds: *_ns0_more, t3_ns0, t5x1_ns0)
+    # session 23's noise-scale-0 cells of the A2 recipe, chosen on the selection seeds: *_ns0_more, t3_ns0, t5x1_ns0; t10(_more): a T=10 stage B)
     for c in a_t1 a2_t1 wa_t1 t1 t3 t5 t5x1 t5x3 t5x10 t5t t5j causal d1 nm nmx1 t1_more t5_more dec_t1 dec_t5 dec_t5x1 bl_t1 \
-             t1_rs t5_rs t1_fx t5_fx t1_ns0 t5_ns0 t1_ns05 t5_ns05 t1_ns0_more t5_ns0_more t3_ns0 t5x1_ns0; do
+             t1_rs t5_rs t1_fx t5_fx t1_ns0 t5_ns0 t1_ns05 t5_ns05 t1_ns0_more t5_ns0_more t3_ns0 t5x1_ns0 t10 t10_more; do
       [ -f "$RUNS/eval/$TAG${sfx}_$p$c.json" ] && EVALS="$EVALS $RUNS/eval/$TAG${sfx}_$p$c.json"
     done
   done
@@ -41,7 +41,7 @@ for sfx in "" _s1; do
            dec1_t1 dec1_t5 dec_t1 dec_t5 bl_t1 ka_t1 ks1a2_t1 ks1b_t1 ks1b_t3 ks1b_t5 s1a2_t1 ksa1a_t1 ksa1s1b_t1 ksa1s1b_t3 ksa1s1b_t5 \
            ksa1fa_t1 ksa1fs1b_t1 ksa1fs1b_t3 ksa1fs1b_t5 ksa1xa_t1 ksa1xs1b_t1 ksa1xs1b_t3 ksa1xs1b_t5 \
            ksa1fx12a_t1 ksa1fx12s1b_t1 ksa1fx12s1b_t3 ksa1fx12s1b_t5 ksa1fx12s1b3000_t1 ksa1fx12s1b3000_t5 \
-           ksa1fx12s1a2_t1 ksa1fx12s1a2b3000_t1 ksa1fx12s1a2b3000_t3 ksa1fx12s1a2b3000_t5; do
+           ksa1fx12s1a2_t1 ksa1fx12s1a2b3000_t1 ksa1fx12s1a2b3000_t3 ksa1fx12s1a2b3000_t5 ksa1fx12s1a2b3000_t10; do
     [ -f "$RUNS/$PRE$d$sfx/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$PRE$d$sfx/train_log.jsonl"
   done
   # the hidden ball's wide stage A (session 14: every width doubled, /work/runs9/wide_chain.sh)
