@@ -99,7 +99,8 @@ ROWS = (
         "the stage-B-3000 row's screened stage A trained 3000 steps more, focused and without the state (STEPS_A2=3000), "
         "before stage B: it aims at the ball in sight up to twice as steeply (seed 0's slope 0.21 to 0.42), its T=5 model "
         "aims more from memory (0.33 to 0.41), but the gap stays: over 300 episodes per cell +18 / +23, pooled +20 "
-        "(95 % interval 16-25); against the stage-B-3000 row T=5 49:41 / 50:30"),
+        "(95 % interval 16-25); against the stage-B-3000 row T=5 49:41 / 50:30; a T=10 stage B on seed 0: 54 % (49 % "
+        "over 300 episodes, T=5 51 %)"),
     Row("rolling ball, hidden, the row above with one deterministic chunk per input (noise scale 0)", "rolling_ball_hidden",
         {1: ("h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t1_s1"), 3: ("h_ksa1fx12s1a2b3000_t3", "h_ksa1fx12s1a2b3000_t3_s1"),
          5: ("h_ksa1fx12s1a2b3000_t5", "h_ksa1fx12s1a2b3000_t5_s1")},
