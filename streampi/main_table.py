@@ -31,6 +31,9 @@ class Row:
     not_run: str = "not run"  # what the table says while the results file is missing
 
 
+# the hidden ball's runs from the longer stage A (STEPS_A2), two rows: the flow's own noise, and noise scale 0
+A2_RUNS = {t: (f"h_ksa1fx12s1a2b3000_t{t}", f"h_ksa1fx12s1a2b3000_t{t}_s1") for t in (1, 3, 5)}
+
 ROWS = (
     Row("shell game", "shell_game_run5", {1: ("w7dg_t1", "w7dg_t1_s1"), 3: ("w7dg_t3", "w7dg_t3_s1"), 5: ("w7dg_t5", "w7dg_t5_s1")},
         "level touch, no shuffle, δ=7, two DAgger rounds; seed 1 repeats only the last two stages", delta=7),
@@ -94,16 +97,14 @@ ROWS = (
         "moves beyond the noise (T=1 15:15 / 12:12, T=5 21:15 / 13:11); the T=5 models run with one frame score "
         "34 / 31 %; T=3 not run"),
     Row("rolling ball, hidden, stage B 3000 steps from a stage A trained 3000 steps longer", "rolling_ball_hidden",
-        {1: ("h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t1_s1"), 3: ("h_ksa1fx12s1a2b3000_t3", "h_ksa1fx12s1a2b3000_t3_s1"),
-         5: ("h_ksa1fx12s1a2b3000_t5", "h_ksa1fx12s1a2b3000_t5_s1")},
+        A2_RUNS,
         "the stage-B-3000 row's screened stage A trained 3000 steps more, focused and without the state (STEPS_A2=3000), "
         "before stage B: it aims at the ball in sight up to twice as steeply (seed 0's slope 0.21 to 0.42), its T=5 model "
         "aims more from memory (0.33 to 0.41), but the gap stays: over 300 episodes per cell +18 / +23, pooled +20 "
         "(95 % interval 16-25); against the stage-B-3000 row T=5 49:41 / 50:30; a T=10 stage B on seed 0: 54 % (49 % "
         "over 300 episodes, T=5 51 %)"),
     Row("rolling ball, hidden, the row above with one deterministic chunk per input (noise scale 0)", "rolling_ball_hidden",
-        {1: ("h_ksa1fx12s1a2b3000_t1", "h_ksa1fx12s1a2b3000_t1_s1"), 3: ("h_ksa1fx12s1a2b3000_t3", "h_ksa1fx12s1a2b3000_t3_s1"),
-         5: ("h_ksa1fx12s1a2b3000_t5", "h_ksa1fx12s1a2b3000_t5_s1")},
+        A2_RUNS,
         "the row above's models evaluated with the flow's starting noise at scale 0 (eval --noise-scale 0), "
         "the test-time setting with the widest mean gap on the selection seeds 300000-300099 (+27, scale 1 +20; 7 or 10 "
         "frames, a policy call every 6 or 7 frames and scale 0.5 did not widen it); over 300 episodes per cell +16 / +33, "

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from fake_experiment_py import flag
 
 REPO = Path(__file__).resolve().parents[1]
 FAKE = Path(__file__).with_name("fake_experiment_py.py")
@@ -36,9 +37,9 @@ def outs(entries: list[dict], command: str) -> set[str]:
     return {e["out"] for e in entries if e["command"] == command}
 
 
-def arg(entry: dict, name: str) -> str:
-    values = [entry["args"][i + 1] for i, a in enumerate(entry["args"][:-1]) if a == name]
-    return values[-1]
+def arg(entry: dict, name: str) -> str | None:
+    """The last value of flag ``name`` in the logged command (None when it has none)."""
+    return flag(entry["args"], name)
 
 
 def by_out(entries: list[dict], out: str) -> dict:
@@ -137,7 +138,6 @@ def test_report_collects_every_cell_and_run_of_the_recipe(tmp_path: Path) -> Non
 def test_rerun_skips_everything_already_done(tmp_path: Path) -> None:
     """The script resumes: a second run over the same directory trains and evaluates nothing again."""
     first = run_script(tmp_path, "rolling_ball_hidden", 0, "1 5", **HIDDEN_RECIPE, STEPS_A2="3000")
-    (tmp_path / "log.jsonl").unlink()
-    (tmp_path / "log.jsonl").touch()
+    (tmp_path / "log.jsonl").write_text("")
     again = run_script(tmp_path, "rolling_ball_hidden", 0, "1 5", **HIDDEN_RECIPE, STEPS_A2="3000")
     assert first and [e["command"] for e in again] == []
