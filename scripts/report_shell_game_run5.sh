@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # Collects run 5's evaluations (scripts/exp_shell_game_window.sh, exp_shell_game_ablate.sh, exp_shell_game_eval.sh
 # with INTERVAL=7 SUFFIX=_i7) into docs/results/shell_game_run5.{md,json,png}; the text above the table is
-# $RUNS/notes_run5.md. Cells that were not evaluated are left out.
-# Usage: scripts/report_shell_game_run5.sh [run5_dir]
+# $RUNS/notes_run5.md. Cells that were not evaluated are left out, unless KEEP=1: then the cells and training
+# entries of the committed page that are not found again stay on it (the run directories are scratch space).
+# Training seed 2 ran the whole chain from scratch (scripts/exp_shell_game.sh, _dart.sh, _window.sh with seed 2,
+# all stages in one directory): its cells and every stage's training log are collected from the same $RUNS.
+# Usage: [KEEP=1] scripts/report_shell_game_run5.sh [run5_dir]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS=${1:-/work/runs5}
@@ -12,6 +15,7 @@ add() { [ -f "$1" ] && EVALS="$EVALS $1" || true; }
 for stage in w7dg w7; do for c in t1 t3 t5s; do add "$E/${stage}_none_${c}_i7.json"; done; done
 for c in t5x1 t5x3 t5x8 t5t t5j; do add "$E/w7dg_none_${c}_i7.json"; done          # cross-stream and cache
 for c in t1 t3 t5s; do add "$E/w7dg_s1_none_${c}_i7.json"; done                       # training seed 1
+for c in t1 t3 t5s t5x1; do add "$E/w7dg_s2_none_${c}_i7.json"; done                  # training seed 2, from scratch
 for s in short short2; do for c in t1 t3 t5s; do add "$E/${s}_none_${c}_i7.json"; done; done  # exp_shell_game_short.sh
 for a in ab_bi ab_causal ab_d1 ab_rand; do for c in t3 t5s t5j; do add "$E/${a}_none_${c}_i7.json"; done; done
 LOGS=""
@@ -19,6 +23,14 @@ for d in w7_t1 w7_t3 w7_t5 w7dg_t1 w7dg_t3 w7dg_t5 w7_t1_s1 w7_t3_s1 w7_t5_s1 w7
          ab_bi_t3 ab_causal_t3 ab_bi_t5 ab_causal_t5 ab_d1_t5 ab_rand_t5 short_t1 short_t3 short_t5 short2_t1 short2_t5; do
   [ -f "$RUNS/$d/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d/train_log.jsonl"
 done
+for stage in s1 s2a_f s2a_f2 s2a_fx s2a_fd s2a_fm dt dt2 dg dg2 dg3 dg4 w7 w7dg; do  # seed 2's chain, in order
+  for T in 1 3 5; do
+    [ "$stage" = s1 ] && [ "$T" != 1 ] && continue  # stage 1 is the single-frame model every T starts from
+    d=${stage}_t${T}_s2
+    [ "$stage" = s2a_f2 ] && d=s2a_f_t${T}_s22  # exp_shell_game.sh names stage 2a2 "<2a's run>2"
+    [ -f "$RUNS/$d/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d/train_log.jsonl"
+  done
+done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name shell_game_run5 --eval $EVALS --train-log $LOGS \
-    --notes-file "$RUNS/notes_run5.md"
+    --notes-file "$RUNS/notes_run5.md" ${KEEP:+--keep docs/results/shell_game_run5.json}

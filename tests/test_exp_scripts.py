@@ -1,7 +1,7 @@
-"""scripts/exp_main_table.sh names its runs and cells from the env settings, and the committed result pages and
-scripts/report_main_table.sh find them by those names. These tests run the script with a stand-in python
-(tests/fake_experiment_py.py: no training, no simulator) and pin the names and the chain of checkpoints that
-the committed commands produce."""
+"""The experiment scripts name their runs and cells from their arguments and env settings, and the committed result
+pages and the report scripts find them by those names. These tests run scripts/exp_main_table.sh and the shell game's
+chain (exp_shell_game.sh, _dart.sh, _window.sh, _eval.sh) with a stand-in python (tests/fake_experiment_py.py: no
+training, no simulator) and pin the names and the chain of checkpoints that the committed commands produce."""
 from __future__ import annotations
 
 import json
@@ -21,16 +21,24 @@ HIDDEN_RECIPE = {"KEYPOINTS": "1", "STATE_DROPOUT_A": "1", "STATE_DROPOUT": "1",
                  "SCREEN_STEPS": "1000 2000", "SCREEN_A": "3 4 5", "STEPS_B": "3000"}
 
 
-def run_script(tmp_path: Path, task: str, seed: int, ts: str, **env: str) -> list[dict]:
-    """Runs exp_main_table.sh TASK RUNS SEED TS with ``env`` and returns the stand-in's log, one dict per command."""
+def run_with_fake(tmp_path: Path, script: str, *args: str, **env: str) -> list[dict]:
+    """Runs scripts/SCRIPT ARGS with ``env`` and the stand-in python, and returns the commands it ran, one dict each
+    (appended to tmp_path/log.jsonl), with their --out relative to tmp_path/runs."""
     runs, log = tmp_path / "runs", tmp_path / "log.jsonl"
     full_env = {**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(log), **env}
-    subprocess.run(["bash", str(REPO / "scripts/exp_main_table.sh"), task, str(runs), str(seed), *ts.split()],
-                   cwd=REPO, env=full_env, check=True, capture_output=True, text=True, timeout=120)
-    entries = [json.loads(line) for line in log.read_text().splitlines()]
+    log.touch()
+    start = len(log.read_text().splitlines())
+    subprocess.run(["bash", str(REPO / "scripts" / script), *args], cwd=REPO, env=full_env, check=True,
+                   capture_output=True, text=True, timeout=120)
+    entries = [json.loads(line) for line in log.read_text().splitlines()[start:]]
     for e in entries:  # names relative to the run directory (pick-looking prints its pick: no --out)
         e["out"] = e["out"] and os.path.relpath(e["out"], runs)
     return entries
+
+
+def run_script(tmp_path: Path, task: str, seed: int, ts: str, **env: str) -> list[dict]:
+    """Runs exp_main_table.sh TASK RUNS SEED TS with ``env``; the stand-in's log of it."""
+    return run_with_fake(tmp_path, "exp_main_table.sh", task, str(tmp_path / "runs"), str(seed), *ts.split(), **env)
 
 
 def outs(entries: list[dict], command: str) -> set[str]:
@@ -141,3 +149,52 @@ def test_rerun_skips_everything_already_done(tmp_path: Path) -> None:
     (tmp_path / "log.jsonl").write_text("")
     again = run_script(tmp_path, "rolling_ball_hidden", 0, "1 5", **HIDDEN_RECIPE, STEPS_A2="3000")
     assert first and [e["command"] for e in again] == []
+
+
+def run_shell_game_chain(tmp_path: Path, seed: int) -> list[dict]:
+    """scripts/exp_shell_game_chain.sh RUNS SEED 5 1 (session 24's command with seed 2): the stand-in's log of it."""
+    return run_with_fake(tmp_path, "exp_shell_game_chain.sh", str(tmp_path / "runs"), str(seed), "5", "1")
+
+
+def test_shell_game_chain_from_scratch_starts_each_stage_from_its_own_seed(tmp_path: Path) -> None:
+    """A second training seed of the whole chain: every stage of seed 2 starts from seed 2's previous stage (never
+    seed 0's models), its DAgger rounds are driven by its own T=5 models, and stage 1 is shared by every T."""
+    log = run_shell_game_chain(tmp_path, 2)
+    chain = ["s2a_f_t{T}_s2", "s2a_f_t{T}_s22", "s2a_fx_t{T}_s2", "s2a_fd_t{T}_s2", "s2a_fm_t{T}_s2", "dt_t{T}_s2",
+             "dt2_t{T}_s2", "dg_t{T}_s2", "dg2_t{T}_s2", "dg3_t{T}_s2", "dg4_t{T}_s2", "w7_t{T}_s2", "w7dg_t{T}_s2"]
+    assert outs(log, "train") == {"s1_t1_s2"} | {run.format(T=t) for run in chain for t in (1, 5)}
+    for t in (1, 5):
+        previous = "s1_t1_s2"
+        for run in (r.format(T=t) for r in chain):
+            entry = by_out(log, run)
+            assert arg(entry, "--init").endswith(f"runs/{previous}/final"), run
+            assert arg(entry, "--seed") == "2" and arg(entry, "--frames") == str(t)
+            previous = run
+        assert arg(by_out(log, f"w7dg_t{t}_s2"), "--delta") == "7"
+    drivers = {e["out"]: arg(e, "--driver") for e in log if e["command"] == "record" and arg(e, "--driver")}
+    assert {out: os.path.relpath(d, tmp_path / "runs") for out, d in drivers.items()} == {
+        "sg_dagger": "dt2_t5_s2/final", "sg_dagger2": "dg_t5_s2/final", "sg_dagger3": "dg2_t5_s2/final",
+        "sg_dagger4": "dg3_t5_s2/final", "sg_w7dg_s2": "w7_t5_s2/final"}
+    assert arg(by_out(log, "sg_w7dg_s2"), "--seed") == "6000"  # seed 0's round used 5000.., seed 1's 5500..
+    assert outs(log, "eval") == {f"eval/w7dg_s2_none_{c}_i7" for c in ("t1", "t5s", "t5x1")}
+
+
+def test_shell_game_report_collects_the_chain_from_scratch(tmp_path: Path) -> None:
+    """scripts/report_shell_game_run5.sh finds every cell of seed 2's chain and every stage's training log (the wall
+    time of the whole chain), and with KEEP=1 keeps the committed page's cells (their run directories are gone)."""
+    made = run_shell_game_chain(tmp_path, 2)
+    runs = tmp_path / "runs"
+    (runs / "notes_run5.md").write_text("notes")
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_run5.sh", str(runs), KEEP="1")
+    args = entry["args"]
+    evals = {os.path.relpath(p, runs) for p in args[args.index("--eval") + 1: args.index("--train-log")]}
+    logs = {os.path.relpath(p, runs) for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"}
+    assert logs == {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train"}
+    assert arg(entry, "--keep") == "docs/results/shell_game_run5.json"
+
+
+def test_shell_game_chain_resumes(tmp_path: Path) -> None:
+    """A second run of the chain over the same directory records, trains and evaluates nothing again."""
+    first = run_shell_game_chain(tmp_path, 2)
+    assert first and run_shell_game_chain(tmp_path, 2) == []

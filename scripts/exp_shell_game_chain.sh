@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# The shell game's whole shipped chain for one training seed, from scratch, in one run directory: run 3's stages
+# (scripts/exp_shell_game.sh with TAG=_f: 120 demonstrations, the single-frame stage 1, stages 2a-2am), run 4's
+# (scripts/exp_shell_game_dart.sh: 240 noisy demonstrations, dt, dt2, four DAgger rounds), run 5's
+# (scripts/exp_shell_game_window.sh: frames 7 apart, one more DAgger round), then the final stage's cells on the
+# evaluation seeds 100000.. (100 episodes, no shuffle, the policy every 7 frames): T=1, T=5 sliding, T=5 run at T=1.
+# Seed 0's chain was run stage by stage across runs 3-5 (docs/results/shell_game_run3.md, _run4.md, _run5.md); this
+# chains the same commands. Every stage resumes: a stage with a final checkpoint, a cell with its JSON is skipped.
+# CPU only, one torch thread per run, the T runs in parallel.
+# Usage: scripts/exp_shell_game_chain.sh [run_dir] [seed] [T...]   (session 24: /work/runs13 2 5 1)
+set -euo pipefail
+RUNS=${1:-/work/runs13}
+SEED=${2:-2}
+shift $(( $# > 2 ? 2 : $# )) || true
+TS=${*:-1 3 5}
+HERE=$(dirname "$0")
+stamp() { echo "$(date -u +%FT%TZ) $*"; }
+stamp start run3; TAG=_f "$HERE/exp_shell_game.sh" "$RUNS" "$SEED" $TS; stamp done run3
+stamp start run4; INIT=s2a_fm ROUNDS=4 "$HERE/exp_shell_game_dart.sh" "$RUNS" "$RUNS" "$SEED" $TS; stamp done run4
+stamp start run5; "$HERE/exp_shell_game_window.sh" "$RUNS" "$RUNS" "$SEED" $TS; stamp done run5
+SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
+CELLS=""  # the cells not evaluated yet
+for T in $TS; do
+  case $T in 1) want=t1 ;; 3) want=t3 ;; 5) want="t5s t5x1" ;; *) want="" ;; esac
+  for c in $want; do [ -f "$RUNS/eval/w7dg${SFX}_none_${c}_i7.json" ] || CELLS="$CELLS $c"; done
+done
+[ -n "$CELLS" ] || exit 0
+stamp start eval
+# shellcheck disable=SC2086  # the cell list splits on purpose
+STAGE=w7dg SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
+stamp done eval
