@@ -16,6 +16,7 @@ for stage in w7dg w7; do for c in t1 t3 t5s; do add "$E/${stage}_none_${c}_i7.js
 for c in t5x1 t5x3 t5x8 t5t t5j; do add "$E/w7dg_none_${c}_i7.json"; done          # cross-stream and cache
 for c in t1 t3 t5s; do add "$E/w7dg_s1_none_${c}_i7.json"; done                       # training seed 1
 for c in t1 t3 t5s t5x1; do add "$E/w7dg_s2_none_${c}_i7.json"; done                  # training seed 2, from scratch
+for c in t1 t5s; do add "$E/dg4_s2_none_${c}.json"; done  # seed 2 at run 4's end (every 5 frames; /work/runs13/dg4_cells.sh)
 for s in short short2; do for c in t1 t3 t5s; do add "$E/${s}_none_${c}_i7.json"; done; done  # exp_shell_game_short.sh
 for a in ab_bi ab_causal ab_d1 ab_rand; do for c in t3 t5s t5j; do add "$E/${a}_none_${c}_i7.json"; done; done
 LOGS=""

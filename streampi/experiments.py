@@ -274,7 +274,9 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
 
     out_dir.mkdir(parents=True, exist_ok=True)
     rates = [100 * c["success_rate"] for c in cells]
-    err = [[100 * (c["success_rate"] - c["wilson95"][0]) for c in cells], [100 * (c["wilson95"][1] - c["success_rate"]) for c in cells]]
+    # a 100 % (or 0 %) cell's Wilson bound can sit a rounding error inside its rate: matplotlib refuses negative errors
+    err = [[max(0.0, 100 * (c["success_rate"] - c["wilson95"][0])) for c in cells],
+           [max(0.0, 100 * (c["wilson95"][1] - c["success_rate"])) for c in cells]]
     chance = any(touch_split(r) for r in results)
     if len(cells) <= 8:  # bars and losses side by side
         fig, axes = plt.subplots(1, 2, figsize=(max(12, 6 + 0.9 * len(cells)), 4.8), gridspec_kw={"width_ratios": [max(1, len(cells) / 6), 1]})

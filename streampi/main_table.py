@@ -35,8 +35,10 @@ class Row:
 A2_RUNS = {t: (f"h_ksa1fx12s1a2b3000_t{t}", f"h_ksa1fx12s1a2b3000_t{t}_s1") for t in (1, 3, 5)}
 
 ROWS = (
-    Row("shell game", "shell_game_run5", {1: ("w7dg_t1", "w7dg_t1_s1"), 3: ("w7dg_t3", "w7dg_t3_s1"), 5: ("w7dg_t5", "w7dg_t5_s1")},
-        "level touch, no shuffle, δ=7, two DAgger rounds; seed 1 repeats only the last two stages", delta=7),
+    Row("shell game", "shell_game_run5", {t: (f"w7dg_t{t}", f"w7dg_t{t}_s1", f"w7dg_t{t}_s2") for t in (1, 3, 5)},
+        "level touch, no shuffle, δ=7 (the policy every 7 frames), five DAgger rounds (four at δ=5, one at δ=7); "
+        "training seeds 0 / 1 / 2: seeds 0 and 2 each ran the whole chain from scratch (scripts/exp_shell_game_chain.sh), "
+        "seed 1 only its last two stages, from seed 0's run-4 models; seed 2's T=3 not run", delta=7),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
@@ -223,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
     table = build(args.results_dir)
     md = markdown(table)
     intro = ("# Main table\n\nSuccess rate per task, single-frame baseline (T=1) vs StreamPI (T=3, T=5), trained on the same "
-             "data for the same steps; each cell gives training seed 0 / seed 1 on the same evaluation seeds (100000..). "
+             "data for the same steps; each cell gives training seed 0 / seed 1 (/ seed 2 where the setup names it) on the same "
+             "evaluation seeds (100000..). "
              "Where the task's page has per-episode outcomes, the gap adds the paired count per training seed: episodes "
              "T=5 succeeded in and T=1 failed, and the reverse (the rest agree), with the two-sided sign test's p on those. "
              "Made by `python -m streampi.main_table` from the per-task results linked in the first column, which give "

@@ -109,3 +109,16 @@ def test_report_keeps_committed_cells_whose_run_directory_is_gone(tmp_path):
     # a cell evaluated again on the same seeds replaces the committed one instead of appearing twice
     report("page", [_eval(tmp_path, ck1, 5, 5, False, [True, True, True, False], "s1b")], [log1], out_dir=out, keep=committed)
     assert [c["successes"] for c in json.loads(out.joinpath("page.json").read_text())["cells"]] == [2, 1, 3]
+
+
+def test_report_draws_a_cell_whose_wilson_bound_rounds_inside_its_rate(tmp_path):
+    """A 100 % cell's upper Wilson bound comes out as 0.9999999999999999 (session 24's seed-2 T=5 cell): the page is
+    still drawn (matplotlib refuses negative error bars)."""
+    ck, log = _checkpoint(tmp_path, "a_t5", 5)
+    path = _eval(tmp_path, ck, 5, 7, False, [True] * 4, "all")
+    r = json.loads(path.read_text())
+    path.write_text(json.dumps({**r, "wilson95": [0.51, 0.9999999999999999]}))
+    out = tmp_path / "results"
+    report("demo", [path], [log], out_dir=out)
+    assert "| 4/4 | 100.0 % | 51–100 % |" in out.joinpath("demo.md").read_text()
+    assert out.joinpath("demo.png").stat().st_size > 10_000
