@@ -274,7 +274,8 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
 
     out_dir.mkdir(parents=True, exist_ok=True)
     rates = [100 * c["success_rate"] for c in cells]
-    # a 100 % (or 0 %) cell's Wilson bound can sit a rounding error inside its rate: matplotlib refuses negative errors
+    # cells evaluated before evaluate.wilson held p at 0 or n successes can store a bound a rounding error inside
+    # their rate (a committed 100/100 cell: 0.9999999999999999); matplotlib refuses negative errors
     err = [[max(0.0, 100 * (c["success_rate"] - c["wilson95"][0])) for c in cells],
            [max(0.0, 100 * (c["wilson95"][1] - c["success_rate"])) for c in cells]]
     chance = any(touch_split(r) for r in results)

@@ -18,6 +18,8 @@ def test_wilson_interval():
     lo, hi = wilson(40, 50)
     assert lo == pytest.approx(0.6696, abs=1e-3) and hi == pytest.approx(0.8876, abs=1e-3)
     assert wilson(0, 50)[0] == 0.0 and wilson(50, 50)[1] == 1.0
+    for n in range(1, 301):  # all or nothing: rounding never puts a bound inside the rate (6/6 once gave 0.9999999999999999)
+        assert wilson(n, n)[1] == 1.0 and wilson(0, n)[0] == 0.0
     lo, hi = wilson(0, 10)
     assert hi == pytest.approx(0.2775, abs=1e-3)
 
