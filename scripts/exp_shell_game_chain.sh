@@ -19,13 +19,9 @@ stamp start run3; TAG=_f "$HERE/exp_shell_game.sh" "$RUNS" "$SEED" $TS; stamp do
 stamp start run4; INIT=s2a_fm ROUNDS=4 "$HERE/exp_shell_game_dart.sh" "$RUNS" "$RUNS" "$SEED" $TS; stamp done run4
 stamp start run5; "$HERE/exp_shell_game_window.sh" "$RUNS" "$RUNS" "$SEED" $TS; stamp done run5
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
-CELLS=""  # the cells not evaluated yet
-for T in $TS; do
-  case $T in 1) want=t1 ;; 3) want=t3 ;; 5) want="t5s t5x1" ;; *) want="" ;; esac
-  for c in $want; do [ -f "$RUNS/eval/w7dg${SFX}_none_${c}_i7.json" ] || CELLS="$CELLS $c"; done
-done
-[ -n "$CELLS" ] || exit 0
+CELLS=""
+for T in $TS; do case $T in 1) CELLS="$CELLS t1" ;; 3) CELLS="$CELLS t3" ;; 5) CELLS="$CELLS t5s t5x1" ;; esac; done
 stamp start eval
 # shellcheck disable=SC2086  # the cell list splits on purpose
-STAGE=w7dg SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
+STAGE=w7dg SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 SKIP_DONE=1 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
 stamp done eval

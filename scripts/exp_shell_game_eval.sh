@@ -19,6 +19,7 @@ INTERVAL=${INTERVAL:-5}  # frames between policy calls = the history spacing in 
 EVAL_SEED=${EVAL_SEED:-100000}  # first episode seed: 100000.. evaluation, 300000.. selection (choosing a stage)
 SUFFIX=${SUFFIX:-}  # appended to the result names, e.g. _i7 or _sel
 SEED_SFX=${SEED_SFX:-}  # training seed of the checkpoints: _s1 evaluates ${STAGE}_t<T>_s1
+SKIP_DONE=${SKIP_DONE:-0}  # 1: a cell whose result JSON is already there is not run again (a resumed chain)
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 OPTS="--task shell_game --episodes $N --workers $W --option level=touch --option swaps=$SWAPS --no-progress --interval $INTERVAL --seed $EVAL_SEED"
 mkdir -p "$RUNS/eval"
@@ -37,5 +38,7 @@ for spec in $CELLS; do
     t5j)  args="--checkpoint $(ck 5) --frames 5 --cache sliding --jitter" ;;
     *) echo "unknown cell $cell" >&2; exit 2 ;;
   esac
-  $PY -m streampi.cli eval $args $OPTS --out "$RUNS/eval/${STAGE}${tag}${SEED_SFX}_${SWAPS}_${cell}${SUFFIX}"
+  out="$RUNS/eval/${STAGE}${tag}${SEED_SFX}_${SWAPS}_${cell}${SUFFIX}"
+  [ "$SKIP_DONE" = 1 ] && [ -f "$out.json" ] && continue
+  $PY -m streampi.cli eval $args $OPTS --out "$out"
 done

@@ -20,17 +20,17 @@ for c in t1 t5s; do add "$E/dg4_s2_none_${c}.json"; done  # seed 2 at run 4's en
 for s in short short2; do for c in t1 t3 t5s; do add "$E/${s}_none_${c}_i7.json"; done; done  # exp_shell_game_short.sh
 for a in ab_bi ab_causal ab_d1 ab_rand; do for c in t3 t5s t5j; do add "$E/${a}_none_${c}_i7.json"; done; done
 LOGS=""
+add_log() { [ -f "$RUNS/$1/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$1/train_log.jsonl" || true; }
 for d in w7_t1 w7_t3 w7_t5 w7dg_t1 w7dg_t3 w7dg_t5 w7_t1_s1 w7_t3_s1 w7_t5_s1 w7dg_t1_s1 w7dg_t3_s1 w7dg_t5_s1 \
          ab_bi_t3 ab_causal_t3 ab_bi_t5 ab_causal_t5 ab_d1_t5 ab_rand_t5 short_t1 short_t3 short_t5 short2_t1 short2_t5; do
-  [ -f "$RUNS/$d/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d/train_log.jsonl"
+  add_log "$d"
 done
-for stage in s1 s2a_f s2a_f2 s2a_fx s2a_fd s2a_fm dt dt2 dg dg2 dg3 dg4 w7 w7dg; do  # seed 2's chain, in order
-  for T in 1 3 5; do
-    [ "$stage" = s1 ] && [ "$T" != 1 ] && continue  # stage 1 is the single-frame model every T starts from
-    d=${stage}_t${T}_s2
-    [ "$stage" = s2a_f2 ] && d=s2a_f_t${T}_s22  # exp_shell_game.sh names stage 2a2 "<2a's run>2"
-    [ -f "$RUNS/$d/final/model.safetensors" ] && LOGS="$LOGS $RUNS/$d/train_log.jsonl"
-  done
+# seed 2's chain in order: stage 1, the one single-frame model every T starts from, then each stage per T
+# (@ = T; exp_shell_game.sh names stage 2a2 "<2a's run>2")
+add_log s1_t1_s2
+for run in s2a_f_t@_s2 s2a_f_t@_s22 s2a_fx_t@_s2 s2a_fd_t@_s2 s2a_fm_t@_s2 dt_t@_s2 dt2_t@_s2 \
+           dg_t@_s2 dg2_t@_s2 dg3_t@_s2 dg4_t@_s2 w7_t@_s2 w7dg_t@_s2; do
+  for T in 1 3 5; do add_log "${run//@/$T}"; done
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name shell_game_run5 --eval $EVALS --train-log $LOGS \
