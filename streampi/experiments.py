@@ -30,6 +30,7 @@ def _label(r: dict) -> str:
     extra += f", noise {c['noise_scale']:g}" if c.get("noise_scale", 1.0) != 1.0 else ""
     extra += ", fixed noise" if c.get("fixed_noise") else ""
     extra += ", keypoints" if ckpt.get("model", {}).get("vision", {}).get("keypoints") else ""
+    extra += ", causal inside a unit" if ckpt.get("model", {}).get("intra_unit") == "causal" else ""
     extra += ", state hidden" if c.get("hide_state") else ""
     extra += ", seeded noise" if r.get("noise_seeding") == "per episode" else ""
     return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']} {spacing}{extra}"

@@ -198,3 +198,44 @@ def test_shell_game_chain_resumes(tmp_path: Path) -> None:
     """A second run of the chain over the same directory records, trains and evaluates nothing again."""
     first = run_shell_game_chain(tmp_path, 2)
     assert first and run_shell_game_chain(tmp_path, 2) == []
+
+
+def test_shell_game_ablation_from_scratch_trains_every_stage_on_the_chains_data(tmp_path: Path) -> None:
+    """DATA_FROM + EXTRA (session 25's causal ablation): the ablation's run directory records nothing, links the
+    chain's recordings and its stage 1, and trains every later stage with the changed flag, each from its own previous
+    stage; its cells are the chain's, in its own directory."""
+    run_shell_game_chain(tmp_path, 2)
+    ablation = tmp_path / "runs" / "causal"
+    log = run_with_fake(tmp_path, "exp_shell_game_chain.sh", str(ablation), "2", "5",
+                        DATA_FROM=str(tmp_path / "runs"), EXTRA="--intra-unit causal")
+    assert outs(log, "record") == set()
+    assert (ablation / "sg_dagger4").resolve() == (tmp_path / "runs" / "sg_dagger4").resolve()
+    chain = ["s2a_f_t5_s2", "s2a_f_t5_s22", "s2a_fx_t5_s2", "s2a_fd_t5_s2", "s2a_fm_t5_s2", "dt_t5_s2", "dt2_t5_s2",
+             "dg_t5_s2", "dg2_t5_s2", "dg3_t5_s2", "dg4_t5_s2", "w7_t5_s2", "w7dg_t5_s2"]
+    assert outs(log, "train") == {f"causal/{run}" for run in chain}
+    previous = "s1_t1_s2"
+    for run in chain:
+        entry = by_out(log, f"causal/{run}")
+        assert arg(entry, "--init").endswith(f"runs/causal/{previous}/final"), run
+        assert arg(entry, "--intra-unit") == "causal" and arg(entry, "--frames") == "5", run
+        previous = run
+    assert outs(log, "eval") == {f"causal/eval/w7dg_s2_none_{c}_i7" for c in ("t5s", "t5x1")}
+    # the report takes the ablation's directory second: its cells and stage logs beside the chain's
+    (tmp_path / "runs" / "notes_run5.md").write_text("notes")
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_run5.sh", str(tmp_path / "runs"), str(ablation), KEEP="1")
+    args = entry["args"]
+    evals = {os.path.relpath(p, tmp_path / "runs") for p in args[args.index("--eval") + 1: args.index("--train-log")]}
+    logs = {os.path.relpath(p, tmp_path / "runs") for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    assert {f"causal/eval/w7dg_s2_none_{c}_i7.json" for c in ("t5s", "t5x1")} <= evals
+    assert {"eval/w7dg_s2_none_t5s_i7.json", "eval/w7dg_s2_none_t1_i7.json"} <= evals
+    assert {f"causal/{run}/train_log.jsonl" for run in chain} <= logs and "w7dg_t5_s2/train_log.jsonl" in logs
+
+
+def test_shell_game_ablation_from_scratch_refuses_a_directory_without_the_data(tmp_path: Path) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    env = {**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(tmp_path / "log"), "DATA_FROM": str(empty)}
+    done = subprocess.run(["bash", str(REPO / "scripts/exp_shell_game_chain.sh"), str(tmp_path / "runs"), "2", "5"],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode != 0 and f"DATA_FROM={empty} has no sg_ds" in done.stderr
+    assert not (tmp_path / "log").exists()  # nothing ran

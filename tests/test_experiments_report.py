@@ -122,3 +122,17 @@ def test_report_draws_a_cell_whose_wilson_bound_rounds_inside_its_rate(tmp_path)
     report("demo", [path], [log], out_dir=out)
     assert "| 4/4 | 100.0 % | 51–100 % |" in out.joinpath("demo.md").read_text()
     assert out.joinpath("demo.png").stat().st_size > 10_000
+
+
+def test_report_label_says_a_model_is_causal_inside_a_unit(tmp_path):
+    """An ablation trained causal inside each unit shares its run names with the bidirectional chain (its own run
+    directory): the label is what tells its cells apart."""
+    ck_bi, log_bi = _checkpoint(tmp_path, "bi/w7dg_t5", 5)
+    ck_causal, log_causal = _checkpoint(tmp_path, "causal/w7dg_t5", 5)
+    config = json.loads((ck_causal / "config.json").read_text())
+    (ck_causal / "config.json").write_text(json.dumps({**config, "model": {"num_views": 1, "intra_unit": "causal"}}))
+    evals = [_eval(tmp_path, ck, 5, 7, False, [True, False], tag) for ck, tag in ((ck_bi, "bi"), (ck_causal, "causal"))]
+    report("labels", evals, [log_bi, log_causal], out_dir=tmp_path / "results")
+    labels = [c["label"] for c in json.loads((tmp_path / "results/labels.json").read_text())["cells"]]
+    assert labels == ["w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7",
+                      "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, causal inside a unit"]
