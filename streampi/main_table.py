@@ -124,10 +124,14 @@ ROWS = (
 
 def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: float = 1.0) -> dict | None:
     """The first cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift, a fresh
-    noise draw per chunk at scale ``noise``: 1 is the flow's own), policy every ``delta`` frames, sliding unless T=1."""
+    noise draw per chunk at scale ``noise``: 1 is the flow's own), policy every ``delta`` frames, sliding unless T=1.
+    An ablation's cells can share the run's name (its own run directory): one trained causal inside a unit is not
+    the model of the table."""
     for c in cells:
         label = c["label"]
         if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label:
+            continue
+        if "causal inside a unit" in label:
             continue
         scale = re.search(r", noise (\d[\d.]*)", label)  # the experiments report names a scale other than 1
         if (float(scale.group(1)) if scale else 1.0) != noise or "fixed noise" in label:

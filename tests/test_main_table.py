@@ -17,6 +17,7 @@ CELLS = [_cell("b_t1: train T=1, 1500 steps → eval T=1 sliding δ=5, lift 2 cm
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=7", 95),  # another policy spacing than the table's
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5, noise 0", 94),  # sampling checks
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5, fixed noise, seeded noise", 93),
+         _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5, causal inside a unit", 92),  # an ablation
          _cell("b_t5: train T=5, 1500 steps → eval T=5 sliding δ=5", 50),
          _cell("b_t1_s1: train T=1, 1500 steps → eval T=1 tumbling δ=5", 20),
          _cell("b_t5_s1: train T=5, 1500 steps → eval T=5 sliding δ=7", 45),
