@@ -38,7 +38,7 @@ ROWS = (
     Row("shell game", "shell_game_run5", {t: (f"w7dg_t{t}", f"w7dg_t{t}_s1", f"w7dg_t{t}_s2") for t in (1, 3, 5)},
         "level touch, no shuffle, δ=7 (the policy every 7 frames), five DAgger rounds (four at δ=5, one at δ=7); "
         "training seeds 0 / 1 / 2: seeds 0 and 2 each ran the whole chain from scratch (scripts/exp_shell_game_chain.sh), "
-        "seed 1 only its last two stages, from seed 0's run-4 models; seed 2's T=3 not run", delta=7),
+        "seed 1 only its last two stages, from seed 0's run-4 models", delta=7),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
