@@ -12,13 +12,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS=${1:-/work/runs5}
 ABLATION=${2:-}
+SEED2_DIRS=("$RUNS" ${ABLATION:+"$ABLATION"})  # where seed 2's chain and its ablation (same run names) live
 E=$RUNS/eval
 EVALS=""
 add() { [ -f "$1" ] && EVALS="$EVALS $1" || true; }
 for stage in w7dg w7; do for c in t1 t3 t5s; do add "$E/${stage}_none_${c}_i7.json"; done; done
 for c in t5x1 t5x3 t5x8 t5t t5j; do add "$E/w7dg_none_${c}_i7.json"; done          # cross-stream and cache
 for c in t1 t3 t5s; do add "$E/w7dg_s1_none_${c}_i7.json"; done                       # training seed 1
-for dir in "$RUNS" ${ABLATION:+"$ABLATION"}; do  # training seed 2, from scratch (and its ablation)
+for dir in "${SEED2_DIRS[@]}"; do  # training seed 2, from scratch (and its ablation)
   for c in t1 t3 t5s t5x1; do add "$dir/eval/w7dg_s2_none_${c}_i7.json"; done
 done
 for c in t1 t5s; do add "$E/dg4_s2_none_${c}.json"; done  # seed 2 at run 4's end (every 5 frames; /work/runs13/dg4_cells.sh)
@@ -35,7 +36,7 @@ done
 add_log s1_t1_s2
 for run in s2a_f_t@_s2 s2a_f_t@_s22 s2a_fx_t@_s2 s2a_fd_t@_s2 s2a_fm_t@_s2 dt_t@_s2 dt2_t@_s2 \
            dg_t@_s2 dg2_t@_s2 dg3_t@_s2 dg4_t@_s2 w7_t@_s2 w7dg_t@_s2; do
-  for T in 1 3 5; do add_log "${run//@/$T}"; [ -z "$ABLATION" ] || add_log "${run//@/$T}" "$ABLATION"; done
+  for T in 1 3 5; do for dir in "${SEED2_DIRS[@]}"; do add_log "${run//@/$T}" "$dir"; done; done
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name shell_game_run5 --eval $EVALS --train-log $LOGS \

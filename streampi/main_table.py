@@ -122,6 +122,11 @@ ROWS = (
 )
 
 
+# what the experiments report adds to a label for a cell that is not the table's: the executor's table lift, one
+# noise draw reused, an ablation trained causal inside each unit
+NOT_PLAIN = ("lift", "fixed noise", "causal inside a unit")
+
+
 def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: float = 1.0) -> dict | None:
     """The first cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift, a fresh
     noise draw per chunk at scale ``noise``: 1 is the flow's own), policy every ``delta`` frames, sliding unless T=1.
@@ -129,12 +134,12 @@ def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: f
     the model of the table."""
     for c in cells:
         label = c["label"]
-        if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label or "lift" in label:
+        if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label:
             continue
-        if "causal inside a unit" in label:
+        if any(marker in label for marker in NOT_PLAIN):
             continue
         scale = re.search(r", noise (\d[\d.]*)", label)  # the experiments report names a scale other than 1
-        if (float(scale.group(1)) if scale else 1.0) != noise or "fixed noise" in label:
+        if (float(scale.group(1)) if scale else 1.0) != noise:
             continue
         if not re.search(rf" δ={delta}(?!\d)", label):  # also leaves out test-time jitter (δ~U{3..7})
             continue
