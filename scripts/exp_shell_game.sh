@@ -25,7 +25,8 @@ ALPHA_A=${ALPHA_A:-20}  # stage 2a: t ~ Beta(20, 1), 88 % of draws above 0.9 (ne
 ALPHA_B=${ALPHA_B:-4}   # stage 2b: Beta(4, 1), 34 % above 0.9; pi0.5's Beta(1.5, 1) has 15 %
 FOCUS_A=${FOCUS_A:-9:15:60}  # 0-swap episodes: cue in view (9-11, cups coming down) and the release (12-14)
 FOCUS_B=${FOCUS_B:-9:22:30}  # 0-1 swaps: the same plus the 1-swap shuffle and release (12-21)
-EXTRA=${EXTRA:-}        # e.g. "--intra-unit causal" or "--interval fixed --delta 1" for the ablations
+EXTRA=${EXTRA:-}        # e.g. "--intra-unit causal" or "--interval fixed --delta 1 --mask none" for the ablations:
+                        # last on every stage's line after stage 1, so it overrides that stage's own sampling flags
 TAG=${TAG:-}
 
 [ -f "$DS/meta/info.json" ] || $PY -m streampi.cli record --task shell_game --episodes 120 --out "$DS" --workers 2 \
@@ -39,29 +40,29 @@ for T in $TS; do
     A="$RUNS/s2a${TAG}_t$T$SFX"; AX="$RUNS/s2a${TAG}x_t$T$SFX"; AD="$RUNS/s2a${TAG}d_t$T$SFX"; B="$RUNS/s2b${TAG}_t$T$SFX"
     ZERO="--where swaps==0 --time-alpha $ALPHA_A"
     # 2a: random intervals + temporal masking (the paper's recipe), 0-swap episodes, cue/release frames oversampled
-    [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA $ZERO --frames $T --init "$RUNS/s1_t1$SFX/final" \
-        --steps 300 --lr 1e-3 --warmup 20 --val-every 150 --save-every 100 --focus $FOCUS_A --out "$A" > "$A.log" 2>&1
+    [ -f "$A/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $ZERO --frames $T --init "$RUNS/s1_t1$SFX/final" \
+        --steps 300 --lr 1e-3 --warmup 20 --val-every 150 --save-every 100 --focus $FOCUS_A $EXTRA --out "$A" > "$A.log" 2>&1
     # 2a2: the same for 400 more steps
-    [ -f "${A}2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA $ZERO --frames $T --init "$A/final" \
-        --steps 400 --lr 1e-3 --warmup 10 --min-lr-ratio 0.5 --val-every 200 --save-every 100 --focus $FOCUS_A --out "${A}2" > "${A}2.log" 2>&1
+    [ -f "${A}2/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $ZERO --frames $T --init "$A/final" \
+        --steps 400 --lr 1e-3 --warmup 10 --min-lr-ratio 0.5 --val-every 200 --save-every 100 --focus $FOCUS_A $EXTRA --out "${A}2" > "${A}2.log" 2>&1
     # 2ax: fixed interval 5, no masking, 400 steps
-    [ -f "$AX/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA $ZERO --frames $T --init "${A}2/final" \
+    [ -f "$AX/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $ZERO --frames $T --init "${A}2/final" \
         --steps 400 --lr 1e-3 --warmup 10 --min-lr-ratio 0.5 --val-every 200 --save-every 100 --focus $FOCUS_A \
-        --interval fixed --delta 5 --mask none --out "$AX" > "$AX.log" 2>&1
+        --interval fixed --delta 5 --mask none $EXTRA --out "$AX" > "$AX.log" 2>&1
     # 2ad: only the decision frames 9-14, batch 64, constant lr, 250 steps (here the memory gap opened)
-    [ -f "$AD/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA $ZERO --frames $T --init "$AX/final" \
+    [ -f "$AD/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $ZERO --frames $T --init "$AX/final" \
         --batch-size 64 --steps 250 --lr 1e-3 --warmup 5 --min-lr-ratio 1.0 --val-every 1000 --save-every 50 \
-        --focus 9:15:100000 --interval fixed --delta 5 --mask none --out "$AD" > "$AD.log" 2>&1
+        --focus 9:15:100000 --interval fixed --delta 5 --mask none $EXTRA --out "$AD" > "$AD.log" 2>&1
     # 2am: motor recovery (2ad forgot the reach): all frames of the 0-swap episodes again, frames
     #      9-14 still 20x as often, t ~ Beta(4, 1), 200 steps
     AM="$RUNS/s2a${TAG}m_t$T$SFX"
-    [ -f "$AM/final/model.safetensors" ] || $PY -m streampi.cli train $BASE $EXTRA --where swaps==0 --time-alpha $ALPHA_B \
+    [ -f "$AM/final/model.safetensors" ] || $PY -m streampi.cli train $BASE --where swaps==0 --time-alpha $ALPHA_B \
         --frames $T --init "$AD/final" --steps 200 --lr 3e-4 --warmup 10 --val-every 100 --save-every 50 --focus 9:15:20 \
-        --interval fixed --delta 5 --mask none --out "$AM" > "$AM.log" 2>&1
+        --interval fixed --delta 5 --mask none $EXTRA --out "$AM" > "$AM.log" 2>&1
     # 2b (optional, STAGE_B=1; not run for the committed results): all 0-1 swap episodes
     if [ "${STAGE_B:-0}" = 1 ] && [ ! -f "$B/final/model.safetensors" ]; then
-      $PY -m streampi.cli train $BASE $EXTRA --time-alpha $ALPHA_B --frames $T --init "$AM/final" \
-        --steps 500 --lr 3e-4 --warmup 20 --val-every 250 --save-every 100 --focus $FOCUS_B --out "$B" > "$B.log" 2>&1
+      $PY -m streampi.cli train $BASE --time-alpha $ALPHA_B --frames $T --init "$AM/final" \
+        --steps 500 --lr 3e-4 --warmup 20 --val-every 250 --save-every 100 --focus $FOCUS_B $EXTRA --out "$B" > "$B.log" 2>&1
     fi
   ) &
 done

@@ -11,6 +11,8 @@
 # (demonstrations, noisy demonstrations, every DAgger round: driven by ITS T=5 models) and its stage 1 (the
 # single-frame model every T starts from, the stand-in for pi0.5) into run_dir, and EXTRA (train flags) changes every
 # later stage, e.g. session 25: DATA_FROM=/work/runs13 EXTRA="--intra-unit causal" ... /work/runs14 2 5
+# (session 26: EXTRA="--interval fixed --delta 1 --mask none" ... /work/runs15 2 5, EXTRA="--interval random --mask sample"
+# ... /work/runs16 2 5; EXTRA comes last on each stage's line, so it overrides the stage's own sampling flags).
 # Usage: [DATA_FROM=dir EXTRA=flags] scripts/exp_shell_game_chain.sh [run_dir] [seed] [T...]   (session 24: /work/runs13 2 5 1)
 set -euo pipefail
 RUNS=${1:-/work/runs13}

@@ -239,3 +239,19 @@ def test_shell_game_ablation_from_scratch_refuses_a_directory_without_the_data(t
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
     assert done.returncode != 0 and f"DATA_FROM={empty} has no sg_ds" in done.stderr
     assert not (tmp_path / "log").exists()  # nothing ran
+
+
+@pytest.mark.parametrize("extra, expect", [
+    ("--interval fixed --delta 1 --mask none", {"--interval": "fixed", "--delta": "1", "--mask": "none"}),
+    ("--interval random --mask sample", {"--interval": "random", "--mask": "sample"}),
+])
+def test_shell_game_ablation_sampling_overrides_every_stages_own(tmp_path: Path, extra: str, expect: dict) -> None:
+    """The δ=1 and random-interval ablations from scratch: EXTRA comes last on every stage's line, so it wins over
+    the stage's own sampling (stages 2a-2a2 random intervals with masking, 2ax-dg4 fixed δ=5, w7-w7dg fixed δ=7)."""
+    run_shell_game_chain(tmp_path, 2)
+    log = run_with_fake(tmp_path, "exp_shell_game_chain.sh", str(tmp_path / "runs" / "ab"), "2", "5",
+                        DATA_FROM=str(tmp_path / "runs"), EXTRA=extra)
+    trained = [e for e in log if e["command"] == "train"]
+    assert len(trained) == 13
+    for entry in trained:
+        assert {name: arg(entry, name) for name in expect} == expect, entry["out"]
