@@ -31,9 +31,21 @@ def _label(r: dict) -> str:
     extra += ", fixed noise" if c.get("fixed_noise") else ""
     extra += ", keypoints" if ckpt.get("model", {}).get("vision", {}).get("keypoints") else ""
     extra += ", causal inside a unit" if ckpt.get("model", {}).get("intra_unit") == "causal" else ""
+    extra += _training_spacing(train, c)
     extra += ", state hidden" if c.get("hide_state") else ""
     extra += ", seeded noise" if r.get("noise_seeding") == "per episode" else ""
     return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']} {spacing}{extra}"
+
+
+def _training_spacing(train: dict, c: dict) -> str:
+    """The last stage's history spacing, when it is not the one the cell evaluates at: an ablation trained with
+    δ=1 or with the paper's random intervals shares the chain's run names (its own run directory)."""
+    if train.get("interval") == "random":
+        masked = " + masking" if train.get("mask", "none") != "none" else ""
+        return f", trained δ~U{{{train.get('delta_min', 3)}..{train.get('delta_max', 7)}}}{masked}"
+    if "delta" in train and not c["jitter"] and train["delta"] != c.get("interval", 5):
+        return f", trained δ={train['delta']}"
+    return ""
 
 
 def upper_median(values) -> float:

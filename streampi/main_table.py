@@ -20,6 +20,9 @@ from streampi.bench.report import RESULTS_DIR, format_table
 from streampi.evaluate import EVAL_SEED0
 
 
+PAPER_SAMPLING = "δ~U{3..7} + masking"  # the last stage's history sampling of the exp_main_table.sh recipe (stage B)
+
+
 @dataclass(frozen=True)
 class Row:
     task: str
@@ -28,6 +31,9 @@ class Row:
     setup: str = ""
     delta: int = 5  # the policy spacing (history gap) of the table's cells; a page may hold cells at others
     noise: float = 1.0  # the scale of the flow's starting noise in the table's cells (eval --noise-scale)
+    # the history sampling its models' last stage trained with, as the experiments report names it when it is not
+    # the cell's own fixed spacing ("" : that spacing): a cell trained otherwise is an ablation of the row
+    trained: str = PAPER_SAMPLING
     not_run: str = "not run"  # what the table says while the results file is missing
 
 
@@ -38,7 +44,7 @@ ROWS = (
     Row("shell game", "shell_game_run5", {t: (f"w7dg_t{t}", f"w7dg_t{t}_s1", f"w7dg_t{t}_s2") for t in (1, 3, 5)},
         "level touch, no shuffle, δ=7 (the policy every 7 frames), five DAgger rounds (four at δ=5, one at δ=7); "
         "training seeds 0 / 1 / 2: seeds 0 and 2 each ran the whole chain from scratch (scripts/exp_shell_game_chain.sh), "
-        "seed 1 only its last two stages, from seed 0's run-4 models", delta=7),
+        "seed 1 only its last two stages, from seed 0's run-4 models", delta=7, trained=""),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
@@ -127,16 +133,20 @@ ROWS = (
 NOT_PLAIN = ("lift", "fixed noise", "causal inside a unit")
 
 
-def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: float = 1.0) -> dict | None:
+def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: float = 1.0,
+              trained: str = PAPER_SAMPLING) -> dict | None:
     """The first cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift, a fresh
     noise draw per chunk at scale ``noise``: 1 is the flow's own), policy every ``delta`` frames, sliding unless T=1.
-    An ablation's cells can share the run's name (its own run directory): one trained causal inside a unit is not
-    the model of the table."""
+    An ablation's cells can share the run's name (its own run directory): one trained causal inside a unit, or with
+    other history sampling than ``trained`` (labels from before the report named it carry none), is not the table's."""
     for c in cells:
         label = c["label"]
         if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label:
             continue
         if any(marker in label for marker in NOT_PLAIN):
+            continue
+        sampling = re.search(r", trained (δ[^,]*)", label)
+        if sampling and sampling.group(1) != trained:
             continue
         scale = re.search(r", noise (\d[\d.]*)", label)  # the experiments report names a scale other than 1
         if (float(scale.group(1)) if scale else 1.0) != noise:
@@ -161,7 +171,7 @@ def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict
             continue
         cells = json.loads(path.read_text())["cells"]
         for frames, runs in row.runs.items():
-            found = [find_cell(cells, run, frames, row.delta, row.noise) for run in runs]
+            found = [find_cell(cells, run, frames, row.delta, row.noise, row.trained) for run in runs]
             entry["by_T"][str(frames)] = [None if c is None else {"run": run, "successes": c["successes"], "episodes": c["episodes"],
                                                                   "wilson95": c["wilson95"], "seeds": c["seeds"],
                                                                   **({"outcomes": c["outcomes"]} if "outcomes" in c else {})}

@@ -136,3 +136,28 @@ def test_report_label_says_a_model_is_causal_inside_a_unit(tmp_path):
     labels = [c["label"] for c in json.loads((tmp_path / "results/labels.json").read_text())["cells"]]
     assert labels == ["w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7",
                       "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, causal inside a unit"]
+
+
+def test_report_label_names_a_training_sampling_other_than_the_cells(tmp_path):
+    """The δ=1 and random-interval ablations share the chain's run names too: the label names the last stage's
+    history sampling when it is not the fixed spacing the cell evaluates at (nothing for a jittered cell)."""
+    def trained(name, **sampling):
+        ck, log = _checkpoint(tmp_path, name, 5)
+        config = json.loads((ck / "config.json").read_text())
+        config["extra"]["train"].update(sampling)
+        (ck / "config.json").write_text(json.dumps(config))
+        return ck, log
+
+    models = [trained("fixed/w7dg_t5", interval="fixed", delta=7, mask="none"),
+              trained("d1/w7dg_t5", interval="fixed", delta=1, mask="none"),
+              trained("rand/w7dg_t5", interval="random", delta_min=3, delta_max=7, delta=5, mask="sample"),
+              trained("randnm/w7dg_t5", interval="random", delta_min=3, delta_max=7, delta=5, mask="none")]
+    evals = [_eval(tmp_path, ck, 5, 7, False, [True, False], f"e{i}") for i, (ck, _) in enumerate(models)]
+    evals.append(_eval(tmp_path, models[0][0], 5, 7, True, [True, False], "jitter"))
+    report("sampling", evals, [log for _, log in models], out_dir=tmp_path / "results")
+    labels = [c["label"] for c in json.loads((tmp_path / "results/sampling.json").read_text())["cells"]]
+    assert labels == ["w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7",
+                      "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, trained δ=1",
+                      "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, trained δ~U{3..7} + masking",
+                      "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, trained δ~U{3..7}",
+                      "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ~U{3..7}"]

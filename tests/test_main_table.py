@@ -34,6 +34,18 @@ def test_find_cell_takes_the_plain_cell_at_the_trained_T():
     assert find_cell(CELLS, "b_t5", 5, noise=0.5) is None and find_cell(CELLS, "b_t1", 1, noise=0.0) is None
 
 
+def test_find_cell_leaves_out_cells_trained_with_another_sampling_than_the_rows():
+    """A row's models trained with the paper's sampling (the default) or with the cell's fixed spacing (the shell
+    game's row: trained=""): a cell whose label names another training sampling is an ablation."""
+    cells = [_cell("w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, trained δ=1", 70),
+             _cell("w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, trained δ~U{3..7} + masking", 80),
+             _cell("w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7", 100)]
+    assert find_cell(cells, "w7dg_t5", 5, delta=7, trained="")["successes"] == 100
+    assert find_cell(cells, "w7dg_t5", 5, delta=7)["successes"] == 80  # the paper's sampling
+    assert find_cell(cells[:1], "w7dg_t5", 5, delta=7) is None
+    assert find_cell(cells[2:], "w7dg_t5", 5, delta=7)["successes"] == 100  # labels from before the report named it
+
+
 def test_table_rows_gap_and_missing_task(tmp_path):
     (tmp_path / "task_a.json").write_text(json.dumps({"cells": CELLS}))
     rows = (Row("task a", "task_a", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")}, "front camera"),
