@@ -5,14 +5,15 @@
 # entries of the committed page that are not found again stay on it (the run directories are scratch space).
 # Training seed 2 ran the whole chain from scratch (scripts/exp_shell_game.sh, _dart.sh, _window.sh with seed 2,
 # all stages in one directory): its cells and every stage's training log are collected from the same $RUNS.
-# An ablation of seed 2's chain trained from scratch on its data (exp_shell_game_chain.sh with DATA_FROM and EXTRA,
-# its own run directory, the same run names): the second argument, its cells and stage logs are collected the same way.
-# Usage: [KEEP=1] scripts/report_shell_game_run5.sh [run5_dir] [ablation_dir]
+# The ablations of seed 2's chain trained from scratch on its data (exp_shell_game_chain.sh with DATA_FROM and EXTRA,
+# each its own run directory, the same run names; the report's labels tell them apart): the arguments after the
+# first, their cells and stage logs are collected the same way.
+# Usage: [KEEP=1] scripts/report_shell_game_run5.sh [run5_dir] [ablation_dir...]
+#   (session 26: /work/runs13 /work/runs14 /work/runs15 /work/runs16: causal inside a unit, δ=1, random intervals)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS=${1:-/work/runs5}
-ABLATION=${2:-}
-SEED2_DIRS=("$RUNS" ${ABLATION:+"$ABLATION"})  # where seed 2's chain and its ablation (same run names) live
+SEED2_DIRS=("$RUNS" "${@:2}")  # where seed 2's chain and its ablations (same run names) live
 E=$RUNS/eval
 EVALS=""
 add() { [ -f "$1" ] && EVALS="$EVALS $1" || true; }
@@ -20,7 +21,7 @@ for stage in w7dg w7; do for c in t1 t3 t5s; do add "$E/${stage}_none_${c}_i7.js
 for c in t5x1 t5x3 t5x8 t5t t5j; do add "$E/w7dg_none_${c}_i7.json"; done          # cross-stream and cache
 for c in t1 t3 t5s; do add "$E/w7dg_s1_none_${c}_i7.json"; done                       # training seed 1
 for dir in "${SEED2_DIRS[@]}"; do  # training seed 2, from scratch (and its ablation)
-  for c in t1 t3 t5s t5x1; do add "$dir/eval/w7dg_s2_none_${c}_i7.json"; done
+  for c in t1 t3 t5s t5x1 t5j; do add "$dir/eval/w7dg_s2_none_${c}_i7.json"; done
 done
 for c in t1 t5s; do add "$E/dg4_s2_none_${c}.json"; done  # seed 2 at run 4's end (every 5 frames; /work/runs13/dg4_cells.sh)
 for s in short short2; do for c in t1 t3 t5s; do add "$E/${s}_none_${c}_i7.json"; done; done  # exp_shell_game_short.sh

@@ -255,3 +255,21 @@ def test_shell_game_ablation_sampling_overrides_every_stages_own(tmp_path: Path,
     assert len(trained) == 13
     for entry in trained:
         assert {name: arg(entry, name) for name in expect} == expect, entry["out"]
+
+
+def test_shell_game_report_collects_several_ablations_from_scratch(tmp_path: Path) -> None:
+    """report_shell_game_run5.sh RUNS ABLATION... (session 26: causal, δ=1, random intervals): every ablation
+    directory's cells and stage logs beside the chain's."""
+    run_shell_game_chain(tmp_path, 2)
+    runs = tmp_path / "runs"
+    for name, extra in (("d1", "--interval fixed --delta 1 --mask none"), ("rand", "--interval random --mask sample")):
+        run_with_fake(tmp_path, "exp_shell_game_chain.sh", str(runs / name), "2", "5", DATA_FROM=str(runs), EXTRA=extra)
+    (runs / "notes_run5.md").write_text("notes")
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_run5.sh", str(runs), str(runs / "d1"), str(runs / "rand"))
+    args = entry["args"]
+    evals = {os.path.relpath(p, runs) for p in args[args.index("--eval") + 1: args.index("--train-log")]}
+    logs = {os.path.relpath(p, runs) for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    for name in ("d1", "rand"):
+        assert {f"{name}/eval/w7dg_s2_none_{c}_i7.json" for c in ("t5s", "t5x1")} <= evals
+        assert {f"{name}/s2a_f_t5_s2/train_log.jsonl", f"{name}/w7dg_t5_s2/train_log.jsonl"} <= logs
+    assert "eval/w7dg_s2_none_t1_i7.json" in evals and arg(entry, "--keep") is None
