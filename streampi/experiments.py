@@ -352,7 +352,7 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     md += [f"- `{c['command']}` (seeds {c['seeds'][0]}..{c['seeds'][1]}, {c['wall_s']} s)" for c in cells]
     md += ["", "## Training", ""]
     md += [f"- {t['log']}: final train loss {t['final_loss']:.4f}, held-out {t['val_loss'][-1][1] if t['val_loss'] else 'n/a'}, "
-           f"wall {t['train_wall_s']} s, config `{json.dumps({k: t['config'].get(k) for k in ('frames', 'steps', 'batch_size', 'lr', 'seed', 'interval', 'mask', 'overrides')})}`"
+           f"wall {t['train_wall_s']} s, config `{json.dumps({k: t['config'].get(k) for k in ('frames', 'steps', 'batch_size', 'lr', 'seed', 'interval', 'delta', 'mask', 'intra_unit', 'overrides')})}`"
            for t in train]
     (out_dir / f"{name}.md").write_text("\n".join(md) + "\n")
     print(table)

@@ -161,3 +161,5 @@ def test_report_label_names_a_training_sampling_other_than_the_cells(tmp_path):
                       "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, trained δ~U{3..7} + masking",
                       "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ=7, trained δ~U{3..7}",
                       "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ~U{3..7}"]
+    training = (tmp_path / "results/sampling.md").read_text().split("## Training")[1]
+    assert '"interval": "fixed", "delta": 1, "mask": "none"' in training  # the stage's own line says it too
