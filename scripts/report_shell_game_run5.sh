@@ -20,7 +20,7 @@ add() { [ -f "$1" ] && EVALS="$EVALS $1" || true; }
 for stage in w7dg w7; do for c in t1 t3 t5s; do add "$E/${stage}_none_${c}_i7.json"; done; done
 for c in t5x1 t5x3 t5x8 t5t t5j; do add "$E/w7dg_none_${c}_i7.json"; done          # cross-stream and cache
 for c in t1 t3 t5s; do add "$E/w7dg_s1_none_${c}_i7.json"; done                       # training seed 1
-for dir in "${SEED2_DIRS[@]}"; do  # training seed 2, from scratch (and its ablation)
+for dir in "${SEED2_DIRS[@]}"; do  # training seed 2, from scratch (and its ablations)
   for c in t1 t3 t5s t5x1 t5j; do add "$dir/eval/w7dg_s2_none_${c}_i7.json"; done
   add "$dir/eval/w7dg_s2_none_t5s_i1.json"  # the δ=1 ablation at its own spacing (SUFFIX=_i1 INTERVAL=1)
 done
