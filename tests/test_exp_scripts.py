@@ -50,6 +50,14 @@ def arg(entry: dict, name: str) -> str | None:
     return flag(entry["args"], name)
 
 
+def report_inputs(entry: dict, runs: Path) -> tuple[set[str], set[str]]:
+    """The eval JSONs and training logs a logged ``experiments report`` command was given, relative to ``runs``."""
+    args = entry["args"]
+    evals = {os.path.relpath(p, runs) for p in args[args.index("--eval") + 1: args.index("--train-log")]}
+    logs = {os.path.relpath(p, runs) for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    return evals, logs
+
+
 def by_out(entries: list[dict], out: str) -> dict:
     (entry,) = [e for e in entries if e["out"] == out]
     return entry
@@ -134,9 +142,7 @@ def test_report_collects_every_cell_and_run_of_the_recipe(tmp_path: Path) -> Non
     subprocess.run(["bash", str(REPO / "scripts/report_main_table.sh"), "rolling_ball_hidden", str(runs)], cwd=REPO,
                    env={**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(log)}, check=True, timeout=60)
     (entry,) = [json.loads(line) for line in log.read_text().splitlines()]
-    args = entry["args"]
-    evals = {os.path.relpath(p, runs) for p in args[args.index("--eval") + 1: args.index("--train-log")]}
-    logs = {os.path.relpath(p, runs) for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    evals, logs = report_inputs(entry, runs)
     cells = {e["out"] + ".json" for e in made if e["command"] == "eval" and not e["out"].startswith("eval/sel_")}
     trained = {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train" and "_i" not in e["out"]}
     assert cells - evals == set() and trained - logs == set()
@@ -186,9 +192,7 @@ def test_shell_game_report_collects_the_chain_from_scratch(tmp_path: Path) -> No
     runs = tmp_path / "runs"
     (runs / "notes_run5.md").write_text("notes")
     (entry,) = run_with_fake(tmp_path, "report_shell_game_run5.sh", str(runs), KEEP="1")
-    args = entry["args"]
-    evals = {os.path.relpath(p, runs) for p in args[args.index("--eval") + 1: args.index("--train-log")]}
-    logs = {os.path.relpath(p, runs) for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    evals, logs = report_inputs(entry, runs)
     assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"}
     assert logs == {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train"}
     assert arg(entry, "--keep") == "docs/results/shell_game_run5.json"
@@ -223,9 +227,7 @@ def test_shell_game_ablation_from_scratch_trains_every_stage_on_the_chains_data(
     # the report takes the ablation's directory second: its cells and stage logs beside the chain's
     (tmp_path / "runs" / "notes_run5.md").write_text("notes")
     (entry,) = run_with_fake(tmp_path, "report_shell_game_run5.sh", str(tmp_path / "runs"), str(ablation), KEEP="1")
-    args = entry["args"]
-    evals = {os.path.relpath(p, tmp_path / "runs") for p in args[args.index("--eval") + 1: args.index("--train-log")]}
-    logs = {os.path.relpath(p, tmp_path / "runs") for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    evals, logs = report_inputs(entry, tmp_path / "runs")
     assert {f"causal/eval/w7dg_s2_none_{c}_i7.json" for c in ("t5s", "t5x1")} <= evals
     assert {"eval/w7dg_s2_none_t5s_i7.json", "eval/w7dg_s2_none_t1_i7.json"} <= evals
     assert {f"causal/{run}/train_log.jsonl" for run in chain} <= logs and "w7dg_t5_s2/train_log.jsonl" in logs
@@ -266,9 +268,7 @@ def test_shell_game_report_collects_several_ablations_from_scratch(tmp_path: Pat
         run_with_fake(tmp_path, "exp_shell_game_chain.sh", str(runs / name), "2", "5", DATA_FROM=str(runs), EXTRA=extra)
     (runs / "notes_run5.md").write_text("notes")
     (entry,) = run_with_fake(tmp_path, "report_shell_game_run5.sh", str(runs), str(runs / "d1"), str(runs / "rand"))
-    args = entry["args"]
-    evals = {os.path.relpath(p, runs) for p in args[args.index("--eval") + 1: args.index("--train-log")]}
-    logs = {os.path.relpath(p, runs) for p in args[args.index("--train-log") + 1: args.index("--notes-file")]}
+    evals, logs = report_inputs(entry, runs)
     for name in ("d1", "rand"):
         assert {f"{name}/eval/w7dg_s2_none_{c}_i7.json" for c in ("t5s", "t5x1")} <= evals
         assert {f"{name}/s2a_f_t5_s2/train_log.jsonl", f"{name}/w7dg_t5_s2/train_log.jsonl"} <= logs
