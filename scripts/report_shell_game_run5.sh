@@ -22,7 +22,7 @@ for c in t5x1 t5x3 t5x8 t5t t5j; do add "$E/w7dg_none_${c}_i7.json"; done       
 for c in t1 t3 t5s; do add "$E/w7dg_s1_none_${c}_i7.json"; done                       # training seed 1
 for dir in "${SEED2_DIRS[@]}"; do  # training seed 2, from scratch (and its ablations)
   for c in t1 t3 t5s t5x1 t5j; do add "$dir/eval/w7dg_s2_none_${c}_i7.json"; done
-  add "$dir/eval/w7dg_s2_none_t5s_i1.json"  # the δ=1 ablation at its own spacing (SUFFIX=_i1 INTERVAL=1)
+  for c in t3 t5s; do add "$dir/eval/w7dg_s2_none_${c}_i1.json"; done  # the δ=1 ablation at its own spacing (SUFFIX=_i1 INTERVAL=1)
 done
 for c in t1 t5s; do add "$E/dg4_s2_none_${c}.json"; done  # seed 2 at run 4's end (every 5 frames; /work/runs13/dg4_cells.sh)
 for s in short short2; do for c in t1 t3 t5s; do add "$E/${s}_none_${c}_i7.json"; done; done  # exp_shell_game_short.sh

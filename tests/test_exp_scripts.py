@@ -261,15 +261,19 @@ def test_shell_game_ablation_sampling_overrides_every_stages_own(tmp_path: Path,
 
 def test_shell_game_report_collects_several_ablations_from_scratch(tmp_path: Path) -> None:
     """report_shell_game_run5.sh RUNS ABLATION... (session 26: causal, δ=1, random intervals): every ablation
-    directory's cells and stage logs beside the chain's."""
+    directory's cells (T=3 and T=5, and δ=1's at its own spacing) and stage logs beside the chain's."""
     run_shell_game_chain(tmp_path, 2)
     runs = tmp_path / "runs"
     for name, extra in (("d1", "--interval fixed --delta 1 --mask none"), ("rand", "--interval random --mask sample")):
-        run_with_fake(tmp_path, "exp_shell_game_chain.sh", str(runs / name), "2", "5", DATA_FROM=str(runs), EXTRA=extra)
+        run_with_fake(tmp_path, "exp_shell_game_chain.sh", str(runs / name), "2", "5", "3", DATA_FROM=str(runs), EXTRA=extra)
+    # the δ=1 models at their own spacing (session 26: T=5, session 27: T=3)
+    run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs / "d1"), "100", "1", "t3", "t5s",
+                  STAGE="w7dg", SWAPS="none", INTERVAL="1", SEED_SFX="_s2", SUFFIX="_i1")
     (runs / "notes_run5.md").write_text("notes")
     (entry,) = run_with_fake(tmp_path, "report_shell_game_run5.sh", str(runs), str(runs / "d1"), str(runs / "rand"))
     evals, logs = report_inputs(entry, runs)
     for name in ("d1", "rand"):
-        assert {f"{name}/eval/w7dg_s2_none_{c}_i7.json" for c in ("t5s", "t5x1")} <= evals
-        assert {f"{name}/s2a_f_t5_s2/train_log.jsonl", f"{name}/w7dg_t5_s2/train_log.jsonl"} <= logs
+        assert {f"{name}/eval/w7dg_s2_none_{c}_i7.json" for c in ("t3", "t5s", "t5x1")} <= evals
+        assert {f"{name}/{run}_t{t}_s2/train_log.jsonl" for run in ("s2a_f", "w7dg") for t in (3, 5)} <= logs
+    assert {f"d1/eval/w7dg_s2_none_{c}_i1.json" for c in ("t3", "t5s")} <= evals
     assert "eval/w7dg_s2_none_t1_i7.json" in evals and arg(entry, "--keep") is None
