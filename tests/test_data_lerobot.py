@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from streampi.data import lerobot, video
-from streampi.data.lerobot import Episode, LeRobotDataset, LeRobotWriter, check_format
+from streampi.data.lerobot import META_FILES, Episode, LeRobotDataset, LeRobotWriter, check_format
 from streampi.types import CAMERAS
 
 SIZE = (32, 48)  # small, even, not square: catches height/width mix-ups
@@ -102,6 +102,14 @@ def test_format_check_catches_corruption(tmp_path):
     with pytest.raises(ValueError, match="codebase_version"):
         LeRobotDataset(tmp_path / "ds")
 
+
+
+@pytest.mark.parametrize("name", META_FILES)
+def test_format_check_names_a_missing_metadata_file(tmp_path, name):
+    w = LeRobotWriter(tmp_path / "ds", image_shape=SIZE)
+    w.add_episode(synthetic_episode(6, 0))
+    (tmp_path / "ds" / "meta" / name).unlink()
+    assert check_format(tmp_path / "ds") == [f"missing meta/{name}"]
 
 def _record_forever(root: str, ready) -> None:
     w = LeRobotWriter(root, image_shape=SIZE, resume=True)

@@ -497,7 +497,7 @@ def check_format(root: str | Path, decode_videos: bool = True) -> list[str]:
     """Problems found against the v3.0 layout (empty list = passes)."""
     root = Path(root)
     problems: list[str] = []
-    for rel in ("meta/info.json", "meta/stats.json", "meta/tasks.parquet", EPISODES_PATH):
+    for rel in (f"meta/{name}" for name in META_FILES):
         if not (root / rel).exists():
             problems.append(f"missing {rel}")
     if problems:
