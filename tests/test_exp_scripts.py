@@ -277,3 +277,22 @@ def test_shell_game_report_collects_several_ablations_from_scratch(tmp_path: Pat
         assert {f"{name}/{run}_t{t}_s2/train_log.jsonl" for run in ("s2a_f", "w7dg") for t in (3, 5)} <= logs
     assert {f"d1/eval/w7dg_s2_none_{c}_i1.json" for c in ("t3", "t5s")} <= evals
     assert "eval/w7dg_s2_none_t1_i7.json" in evals and arg(entry, "--keep") is None
+
+
+def test_shell_game_swap_round_starts_from_run_5_and_adds_driven_swap_episodes(tmp_path: Path) -> None:
+    """scripts/exp_shell_game_swaps.sh RUN5 RUN6 2 1 5 (session 27): the 0-1 swap episodes are driven by seed 2's run-5
+    T=5 model and appended to its run-5 data, every T starts from its own run-5 model, and a rerun does nothing."""
+    run_shell_game_chain(tmp_path, 2)
+    runs = tmp_path / "runs"
+    log = run_with_fake(tmp_path, "exp_shell_game_swaps.sh", str(runs), str(runs / "r6"), "2", "1", "5")
+    (rec,) = [e for e in log if e["command"] == "record"]
+    assert rec["out"] == "r6/sg_sw1_s2" and "swaps=easy" in rec["args"] and "--resume" in rec["args"]
+    assert os.path.relpath(arg(rec, "--driver"), runs) == "w7dg_t5_s2/final"
+    assert arg(rec, "--episodes") == str(840 + 240) and arg(rec, "--seed") == "9000"
+    assert outs(log, "train") == {"r6/sw1_t1_s2", "r6/sw1_t5_s2"}
+    for t in (1, 5):
+        entry = by_out(log, f"r6/sw1_t{t}_s2")
+        assert os.path.relpath(arg(entry, "--init"), runs) == f"w7dg_t{t}_s2/final"
+        assert arg(entry, "--dataset") == str(runs / "r6" / "sg_sw1_s2")
+        assert (arg(entry, "--focus"), arg(entry, "--delta"), arg(entry, "--frames")) == ("9:26:3", "7", str(t))
+    assert run_with_fake(tmp_path, "exp_shell_game_swaps.sh", str(runs), str(runs / "r6"), "2", "1", "5") == []

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Shell game, run 6: the first step towards the swap game. Every model so far saw only the no-shuffle game (swap set
+# none); here one DAgger round on the 0-1 swap set ("easy": 3 patterns without a swap, 6 with one, each 1/9):
+#  sw1) 240 episodes with 0-1 swaps (seeds 8000 + 500 * seed ..) driven by the run-5 T=5 model (w7dg) every 7 frames
+#       and labelled by the expert, added to run 5's 840 episodes (no shuffle); every T fine-tuned 600 steps from its
+#       own w7dg model on them, frames 7 apart, the targets of frames 9-25 (the no-swap and the one-swap release and
+#       the reach after it) drawn 3 times as often.
+# A swap takes 7 frames, so history frames 7 apart always hold one of its in-between frames, and a T=5 window
+# (28 frames) still reaches the cue (frames <= 10) at the one-swap release (frame 19).
+# Usage: scripts/exp_shell_game_swaps.sh [run5_dir] [run6_dir] [seed] [T...]   (session 27: /work/runs13 /work/runs17 2 1 5)
+set -euo pipefail
+RUNS5=${1:-/work/runs5}
+RUNS=${2:-/work/runs17}
+SEED=${3:-0}
+shift $(( $# > 3 ? 3 : $# )) || true
+TS=${*:-1 3 5}
+SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
+EPISODES=${EPISODES:-240}
+STEPS=${STEPS:-600}
+mkdir -p "$RUNS"
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY and finetune()
+DS=$RUNS/sg_sw1$SFX
+if [ ! -f "$DS/.done" ]; then
+  [ -d "$DS" ] || cp -r "$RUNS5/sg_w7dg$SFX" "$DS"
+  total=$(( $(${PY} -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$RUNS5/sg_w7dg$SFX/meta/info.json") + EPISODES ))
+  $PY -m streampi.cli record --task shell_game --episodes "$total" --out "$DS" --workers 2 --seed $((8000 + 500 * SEED)) --resume \
+      --option swaps=easy --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
+      --interval 7 --driver "$RUNS5/w7dg_t5$SFX/final" --driver-frames 5 > "$RUNS/record_sw1$SFX.log" 2>&1 && touch "$DS/.done"
+fi
+for T in $TS; do
+  finetune "$RUNS/sw1_t$T$SFX" "$RUNS5/w7dg_t$T$SFX/final" "$DS" "$STEPS" 2 9:26:3 10 300 --delta 7 &
+done
+wait
