@@ -5,9 +5,16 @@
 #       and labelled by the expert, added to run 5's 840 episodes (no shuffle); every T fine-tuned 600 steps from its
 #       own w7dg model on them, frames 7 apart, the targets of frames 9-25 (the no-swap and the one-swap release and
 #       the reach after it) drawn 3 times as often.
-# A swap takes 7 frames, so history frames 7 apart always hold one of its in-between frames, and a T=5 window
-# (28 frames) still reaches the cue (frames <= 10) at the one-swap release (frame 19).
-# Usage: scripts/exp_shell_game_swaps.sh [run5_dir] [run6_dir] [seed] [T...]   (session 27: /work/runs13 /work/runs17 2 1 5)
+#  DECIDE=1 then run 3's recipe for a new memory (stages 2ad, 2am) on the swap, from sw1:
+#  sw1d) 250 steps on frames 20-25 of the one-swap episodes only (after the release at 19; at 7 frames apart each
+#        such window holds an in-between frame of the swap, 19 and 26 do not), batch 64, constant lr 1e-3, flow
+#        time ~ Beta(20, 1) (the decision is made near pure noise);
+#  sw1m) 200 steps on every frame of every episode again (the decision stage forgets the reach), frames 9-25 20x,
+#        flow time ~ Beta(4, 1).
+# A swap takes frames 12-19; history frames 7 apart hold one of its in-between frames 13-18 unless the target is
+# frame 19 or 26 (the policy, called every 7 frames from frame 0, decides at 21: window 21, 14, 7, 0, 0), and a T=5
+# window (28 frames) still reaches the cue (frames <= 10) there.
+# Usage: [DECIDE=1] scripts/exp_shell_game_swaps.sh [run5_dir] [run6_dir] [seed] [T...]   (session 27: /work/runs13 /work/runs17 2 1 5)
 set -euo pipefail
 RUNS5=${1:-/work/runs5}
 RUNS=${2:-/work/runs17}
@@ -29,5 +36,14 @@ if [ ! -f "$DS/.done" ]; then
 fi
 for T in $TS; do
   finetune "$RUNS/sw1_t$T$SFX" "$RUNS5/w7dg_t$T$SFX/final" "$DS" "$STEPS" 2 9:26:3 10 300 --delta 7 &
+done
+wait
+[ "${DECIDE:-0}" = 1 ] || exit 0
+for T in $TS; do
+  (
+    finetune "$RUNS/sw1d_t$T$SFX" "$RUNS/sw1_t$T$SFX/final" "$DS" 250 20 20:26:100000 10 1000 --delta 7 --where swaps==1 \
+        --lr 1e-3 --warmup 5 --min-lr-ratio 1.0 --batch-size 64
+    finetune "$RUNS/sw1m_t$T$SFX" "$RUNS/sw1d_t$T$SFX/final" "$DS" 200 4 9:26:20 10 200 --delta 7
+  ) &
 done
 wait

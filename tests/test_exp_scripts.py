@@ -296,3 +296,11 @@ def test_shell_game_swap_round_starts_from_run_5_and_adds_driven_swap_episodes(t
         assert arg(entry, "--dataset") == str(runs / "r6" / "sg_sw1_s2")
         assert (arg(entry, "--focus"), arg(entry, "--delta"), arg(entry, "--frames")) == ("9:26:3", "7", str(t))
     assert run_with_fake(tmp_path, "exp_shell_game_swaps.sh", str(runs), str(runs / "r6"), "2", "1", "5") == []
+    # DECIDE=1: run 3's decision stage on the one-swap episodes, then the motor recovery, each from the stage before
+    log = run_with_fake(tmp_path, "exp_shell_game_swaps.sh", str(runs), str(runs / "r6"), "2", "1", "5", DECIDE="1")
+    assert outs(log, "train") == {f"r6/sw1{s}_t{t}_s2" for s in ("d", "m") for t in (1, 5)} and outs(log, "record") == set()
+    for t in (1, 5):
+        decide, motor = by_out(log, f"r6/sw1d_t{t}_s2"), by_out(log, f"r6/sw1m_t{t}_s2")
+        assert os.path.relpath(arg(decide, "--init"), runs) == f"r6/sw1_t{t}_s2/final"
+        assert (arg(decide, "--where"), arg(decide, "--focus"), arg(decide, "--batch-size")) == ("swaps==1", "20:26:100000", "64")
+        assert os.path.relpath(arg(motor, "--init"), runs) == f"r6/sw1d_t{t}_s2/final" and arg(motor, "--where") is None
