@@ -304,3 +304,21 @@ def test_shell_game_swap_round_starts_from_run_5_and_adds_driven_swap_episodes(t
         assert os.path.relpath(arg(decide, "--init"), runs) == f"r6/sw1_t{t}_s2/final"
         assert (arg(decide, "--where"), arg(decide, "--focus"), arg(decide, "--batch-size")) == ("swaps==1", "20:26:100000", "64")
         assert os.path.relpath(arg(motor, "--init"), runs) == f"r6/sw1d_t{t}_s2/final" and arg(motor, "--where") is None
+
+
+def test_shell_game_run6_report_collects_before_and_after_the_swap_round(tmp_path: Path) -> None:
+    """report_shell_game_run6.sh RUN5 RUN6 2: the run-5 models' 0-1 swap cells (before), sw1's and sw1m's (after), and
+    the swap stages' training logs."""
+    run_shell_game_chain(tmp_path, 2)
+    runs, r6 = tmp_path / "runs", tmp_path / "runs" / "r6"
+    run_with_fake(tmp_path, "exp_shell_game_swaps.sh", str(runs), str(r6), "2", "1", "5", DECIDE="1")
+    for stage, where in (("w7dg", runs), ("sw1", r6), ("sw1m", r6)):
+        run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(where), "100", "2", "t1", "t5s",
+                      STAGE=stage, SWAPS="easy", INTERVAL="7", SEED_SFX="_s2", SUFFIX="_i7")
+    (r6 / "notes_run6.md").write_text("notes")
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_run6.sh", str(runs), str(r6), "2")
+    evals, logs = report_inputs(entry, runs)
+    assert evals == {f"{d}eval/{s}_s2_easy_{c}_i7.json" for d, s in (("", "w7dg"), ("r6/", "sw1"), ("r6/", "sw1m"))
+                     for c in ("t1", "t5s")}
+    assert logs == {f"r6/{s}_t{t}_s2/train_log.jsonl" for s in ("sw1", "sw1d", "sw1m") for t in (1, 5)}
+    assert arg(entry, "--name") == "shell_game_run6"
