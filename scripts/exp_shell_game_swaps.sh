@@ -11,10 +11,13 @@
 #        time ~ Beta(20, 1) (the decision is made near pure noise);
 #  sw1m) 200 steps on every frame of every episode again (the decision stage forgets the reach), frames 9-25 20x,
 #        flow time ~ Beta(4, 1).
+#  ROUND2=1 (after DECIDE=1) one more DAgger round, as run 4's:
+#  sw2)  240 more 0-1 swap episodes (seeds 8250 + 500 * seed ..) driven by sw1m's T=5 model, added to sw1's data;
+#        every T 600 steps from its sw1m model, as sw1.
 # A swap takes frames 12-19; history frames 7 apart hold one of its in-between frames 13-18 unless the target is
 # frame 19 or 26 (the policy, called every 7 frames from frame 0, decides at 21: window 21, 14, 7, 0, 0), and a T=5
 # window (28 frames) still reaches the cue (frames <= 10) there.
-# Usage: [DECIDE=1] scripts/exp_shell_game_swaps.sh [run5_dir] [run6_dir] [seed] [T...]   (session 27: /work/runs13 /work/runs17 2 1 5)
+# Usage: [DECIDE=1 [ROUND2=1]] scripts/exp_shell_game_swaps.sh [run5_dir] [run6_dir] [seed] [T...]   (session 27: /work/runs13 /work/runs17 2 1 5)
 set -euo pipefail
 RUNS5=${1:-/work/runs5}
 RUNS=${2:-/work/runs17}
@@ -26,14 +29,19 @@ EPISODES=${EPISODES:-240}
 STEPS=${STEPS:-600}
 mkdir -p "$RUNS"
 . "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY and finetune()
-DS=$RUNS/sg_sw1$SFX
-if [ ! -f "$DS/.done" ]; then
-  [ -d "$DS" ] || cp -r "$RUNS5/sg_w7dg$SFX" "$DS"
-  total=$(( $(${PY} -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$RUNS5/sg_w7dg$SFX/meta/info.json") + EPISODES ))
-  $PY -m streampi.cli record --task shell_game --episodes "$total" --out "$DS" --workers 2 --seed $((8000 + 500 * SEED)) --resume \
+# dagger_round NAME FROM_DATASET DRIVER FIRST_SEED: FROM_DATASET copied to $RUNS/sg_NAME$SFX and $EPISODES 0-1 swap
+# episodes driven by the T=5 checkpoint DRIVER every 7 frames and labelled by the expert appended (skipped once done)
+dagger_round() {
+  local ds=$RUNS/sg_$1$SFX
+  [ -f "$ds/.done" ] && return 0
+  [ -d "$ds" ] || cp -r "$2" "$ds"
+  local total=$(( $(${PY} -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$2/meta/info.json") + EPISODES ))
+  $PY -m streampi.cli record --task shell_game --episodes "$total" --out "$ds" --workers 2 --seed "$4" --resume \
       --option swaps=easy --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
-      --interval 7 --driver "$RUNS5/w7dg_t5$SFX/final" --driver-frames 5 > "$RUNS/record_sw1$SFX.log" 2>&1 && touch "$DS/.done"
-fi
+      --interval 7 --driver "$3" --driver-frames 5 > "$RUNS/record_$1$SFX.log" 2>&1 && touch "$ds/.done"
+}
+DS=$RUNS/sg_sw1$SFX
+dagger_round sw1 "$RUNS5/sg_w7dg$SFX" "$RUNS5/w7dg_t5$SFX/final" $((8000 + 500 * SEED))
 for T in $TS; do
   finetune "$RUNS/sw1_t$T$SFX" "$RUNS5/w7dg_t$T$SFX/final" "$DS" "$STEPS" 2 9:26:3 10 300 --delta 7 &
 done
@@ -45,5 +53,11 @@ for T in $TS; do
         --lr 1e-3 --warmup 5 --min-lr-ratio 1.0 --batch-size 64
     finetune "$RUNS/sw1m_t$T$SFX" "$RUNS/sw1d_t$T$SFX/final" "$DS" 200 4 9:26:20 10 200 --delta 7
   ) &
+done
+wait
+[ "${ROUND2:-0}" = 1 ] || exit 0
+dagger_round sw2 "$DS" "$RUNS/sw1m_t5$SFX/final" $((8250 + 500 * SEED))
+for T in $TS; do
+  finetune "$RUNS/sw2_t$T$SFX" "$RUNS/sw1m_t$T$SFX/final" "$RUNS/sg_sw2$SFX" "$STEPS" 2 9:26:3 10 300 --delta 7 &
 done
 wait

@@ -322,3 +322,11 @@ def test_shell_game_run6_report_collects_before_and_after_the_swap_round(tmp_pat
                      for c in ("t1", "t5s")}
     assert logs == {f"r6/{s}_t{t}_s2/train_log.jsonl" for s in ("sw1", "sw1d", "sw1m") for t in (1, 5)}
     assert arg(entry, "--name") == "shell_game_run6"
+    # ROUND2=1: one more DAgger round driven by sw1m's T=5 model on sw1's data, every T from its sw1m model
+    log = run_with_fake(tmp_path, "exp_shell_game_swaps.sh", str(runs), str(runs / "r6"), "2", "1", "5", DECIDE="1", ROUND2="1")
+    (rec,) = [e for e in log if e["command"] == "record"]
+    assert rec["out"] == "r6/sg_sw2_s2" and os.path.relpath(arg(rec, "--driver"), runs) == "r6/sw1m_t5_s2/final"
+    assert arg(rec, "--episodes") == str(840 + 2 * 240) and arg(rec, "--seed") == "9250"
+    assert outs(log, "train") == {"r6/sw2_t1_s2", "r6/sw2_t5_s2"}
+    assert os.path.relpath(arg(by_out(log, "r6/sw2_t5_s2"), "--init"), runs) == "r6/sw1m_t5_s2/final"
+    assert (runs / "r6" / "sg_sw2_s2" / ".done").exists()
