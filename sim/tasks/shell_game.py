@@ -14,11 +14,14 @@ the ready pose until the decision):
            frame shows which pair moves;
   release  = f 12 + 7 * swaps: the game master lets go, the expert may use the answer from now on.
 Window coverage: at decision time a model must still see a cue frame (f <= 10) and one in-between
-frame of every swap (a swap has 6 of them, so any gap <= 7 lands in it). 1 swap: release at f 19,
-needs a span of >= 9 frames; 2 swaps: release at f 26, needs >= 16. A T=5 window at
-delta ~ U{3..7} spans 12-28 frames: it always covers 1-swap episodes and covers 2-swap ones when
-the four gaps add up to >= 16 (94.4 % of draws; always at a fixed delta = 5, span 20). A single
-frame (T=1) at decision time sees three identical covered cups: chance.
+frame of every swap (swap k has 6 of them, f 13+7k .. 18+7k, so a gap <= 6 between history frames
+always lands in it; a gap of 7 misses it exactly when two history frames fall on 12+7k and
+19+7k: a window 7 apart ending at f 19, 26, 33, ... (19, 12, 5, 0) holds none of swap 0's).
+1 swap: release at f 19, needs a span of >= 9 frames; 2 swaps: release at f 26, needs >= 16.
+A T=5 window at delta ~ U{3..7} spans 12-28 frames: it always reaches the cue of 1-swap episodes
+and reaches that of 2-swap ones when the four gaps add up to >= 16 (94.4 % of draws; always at a
+fixed delta = 5, span 20). A single frame (T=1) at decision time sees three identical covered
+cups: chance.
 
 Hidden-state hygiene: cups are identical and opaque, the ball does not collide with anything (it
 is a mocap marker the game master keeps under its cup, so it cannot push a cup), the arms hold
