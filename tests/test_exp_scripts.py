@@ -330,3 +330,33 @@ def test_shell_game_run6_report_collects_before_and_after_the_swap_round(tmp_pat
     assert outs(log, "train") == {"r6/sw2_t1_s2", "r6/sw2_t5_s2"}
     assert os.path.relpath(arg(by_out(log, "r6/sw2_t5_s2"), "--init"), runs) == "r6/sw1m_t5_s2/final"
     assert (runs / "r6" / "sg_sw2_s2" / ".done").exists()
+
+
+def test_shell_game_budget_recipe_chains_its_stages_from_its_own_recordings(tmp_path: Path) -> None:
+    """scripts/exp_shell_game_budget.sh RUNS 0 1 5 (session 28): its own 240 noisy demonstrations, the single-frame
+    stage shared by every T, five stages per T each from the one before (T=5 on two threads), a DAgger round driven by
+    bw's T=5 model on a copy of the demonstrations, the cells of bdg and bw; a rerun does nothing."""
+    runs = tmp_path / "runs"
+    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5")
+    demos, dagger = [e for e in log if e["command"] == "record"]
+    assert demos["out"] == "sg_b240" and arg(demos, "--perturb-std") == "0.03" and arg(demos, "--driver") is None
+    assert arg(demos, "--instruction") == "find the ball" and "swaps=none" in demos["args"]
+    assert dagger["out"] == "sg_bdg" and os.path.relpath(arg(dagger, "--driver"), runs) == "bw_t5/final"
+    assert (arg(dagger, "--episodes"), arg(dagger, "--seed"), arg(dagger, "--interval")) == ("360", "7000", "7")
+    chain = ["b2a", "b2ax", "b2ad", "b2am", "bw", "bdg"]
+    assert outs(log, "train") == {"b1_t1"} | {f"{s}_t{t}" for s in chain for t in (1, 5)}
+    assert arg(by_out(log, "b1_t1"), "--dataset") == str(runs / "sg_b240") and arg(by_out(log, "b1_t1"), "--init") is None
+    for t in (1, 5):
+        previous = "b1_t1"
+        for stage in chain:
+            entry = by_out(log, f"{stage}_t{t}")
+            assert os.path.relpath(arg(entry, "--init"), runs) == f"{previous}/final", stage
+            assert arg(entry, "--frames") == str(t) and arg(entry, "--threads") == ("2" if t == 5 else "1")
+            assert arg(entry, "--dataset") == str(runs / ("sg_bdg" if stage == "bdg" else "sg_b240"))
+            previous = f"{stage}_t{t}"
+        assert (arg(by_out(log, f"b2a_t{t}"), "--interval"), arg(by_out(log, f"b2a_t{t}"), "--mask")) == ("random", "sample")
+        assert arg(by_out(log, f"b2ad_t{t}"), "--batch-size") == "64"
+        assert {arg(by_out(log, f"{s}_t{t}"), "--delta") for s in ("bw", "bdg")} == {"7"}
+    assert outs(log, "eval") == {f"eval/{s}_none_{c}_i7" for s in ("bdg", "bw") for c in ("t1", "t5s", "t5x1")}
+    assert "evaluated" in (runs / "budget_times.txt").read_text()
+    assert run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5") == []

@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# Shell game within the issue's budget: from nothing (no recordings, no models) to the cells in one command, timed.
+# The shipped chain (exp_shell_game_chain.sh) trains 7 550 steps per T on data made in 8 recording passes, about
+# 2.5 h for T=5 on this CPU; this is the same ingredients cut to about a third, in the order that the chain found them:
+#  0) 240 noisy demonstrations (run 4's DART recording, seeds 0..; no shuffle, touch level);
+#  1) b1: the single-frame motor model from scratch, 600 steps (run 3's stage 1, on the noisy demonstrations);
+#  2) every T from b1, on the same 240 episodes:
+#     b2a  300 steps with the paper's sampling (random δ ~ U{3..7}, temporal masking), cue and release frames 9-14
+#          60x, flow time ~ Beta(20, 1) (run 3's 2a; its second 400 steps, 2a2, are cut);
+#     b2ax 400 steps at a fixed δ = 5, no masking (run 3's 2ax);
+#     b2ad 250 steps on frames 9-14 only, batch 64, constant lr (run 3's 2ad, where the memory appeared);
+#     b2am 200 steps on every frame again, frames 9-14 20x, Beta(4, 1) (run 3's 2am);
+#     bw   600 steps with the history frames 7 apart, frames 9-14 5x, Beta(2, 1) (run 4's dt2 at run 5's spacing);
+#  3) bdg: one DAgger round, 120 episodes driven by bw's T=5 model every 7 frames (seeds 7000 + 500 * seed ..),
+#     labelled by the expert and added to the 240; 600 steps from bw for every T (run 5's w7dg);
+#  4) the cells: 100 episodes (seeds 100000..), no shuffle, the policy every 7 frames: T=1, T=3, T=5 sliding, T=5 run
+#     at T=1, for bdg and (learning curve) bw.
+# Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in
+# parallel, T=5 on THREADS_T5 torch threads (default 2), the others on one. Resumes: a stage with a final checkpoint,
+# a cell with its JSON and a finished recording are skipped. The wall times go to $RUNS/budget_times.txt.
+# Usage: scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]   (session 28: /work/runs20 0 1 5)
+set -euo pipefail
+RUNS=${1:-/work/runs20}
+SEED=${2:-0}
+shift $(( $# > 2 ? 2 : $# )) || true
+TS=${*:-1 3 5}
+HERE=$(dirname "$0")
+SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
+THREADS_T5=${THREADS_T5:-2}
+DS=$RUNS/sg_b240
+DSG=$RUNS/sg_bdg$SFX
+mkdir -p "$RUNS"
+. "$HERE/shell_game_common.sh"  # MODEL, PY and finetune()
+TIMES=$RUNS/budget_times.txt
+T0=$(date +%s)
+lap() { echo "$1 $(( $(date +%s) - T0 )) s" | tee -a "$TIMES"; }  # seconds since this call started
+echo "# $(date -u +%FT%TZ) exp_shell_game_budget.sh $RUNS $SEED $TS" >> "$TIMES"
+GAME=(--task shell_game --workers 2 --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0)
+
+if [ ! -f "$DS/.done" ]; then
+  $PY -m streampi.cli record "${GAME[@]}" --episodes 240 --out "$DS" --resume --perturb-std 0.03 --perturb-gripper-std 0.003 \
+      > "$RUNS/record_b240.log" 2>&1 && touch "$DS/.done"
+fi
+lap recorded
+B1=$RUNS/b1_t1$SFX
+[ -f "$B1/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$DS" --val-episodes 10 \
+    --seed "$SEED" --threads 2 --overrides "$MODEL" --no-progress --batch-size 32 --frames 1 --steps 600 --lr 7e-4 \
+    --warmup 30 --val-every 200 --save-every 200 --focus 10:60:4 --out "$B1" > "$B1.log" 2>&1
+lap b1
+
+threads() { [ "$1" = 5 ] && echo "$THREADS_T5" || echo 1; }
+for T in $TS; do
+  (
+    th="--threads $(threads "$T")"
+    finetune "$RUNS/b2a_t$T$SFX" "$B1/final" "$DS" 300 20 9:15:60 10 150 --interval random --mask sample --lr 1e-3 --warmup 20 $th
+    finetune "$RUNS/b2ax_t$T$SFX" "$RUNS/b2a_t$T$SFX/final" "$DS" 400 20 9:15:60 10 200 --lr 1e-3 --min-lr-ratio 0.5 $th
+    finetune "$RUNS/b2ad_t$T$SFX" "$RUNS/b2ax_t$T$SFX/final" "$DS" 250 20 9:15:100000 10 1000 --batch-size 64 --lr 1e-3 \
+        --warmup 5 --min-lr-ratio 1.0 $th
+    finetune "$RUNS/b2am_t$T$SFX" "$RUNS/b2ad_t$T$SFX/final" "$DS" 200 4 9:15:20 10 100 $th
+    finetune "$RUNS/bw_t$T$SFX" "$RUNS/b2am_t$T$SFX/final" "$DS" 600 2 9:15:5 10 300 --delta 7 $th
+  ) &
+done
+wait
+lap bw
+
+if [ ! -f "$DSG/.done" ]; then
+  [ -f "$RUNS/bw_t5$SFX/final/model.safetensors" ] || { echo "the DAgger round needs bw's T=5 model" >&2; exit 1; }
+  [ -d "$DSG" ] || { cp -r "$DS" "$DSG"; rm -f "$DSG/.done"; }
+  $PY -m streampi.cli record "${GAME[@]}" --episodes 360 --out "$DSG" --resume --seed $((7000 + 500 * SEED)) --interval 7 \
+      --driver "$RUNS/bw_t5$SFX/final" --driver-frames 5 > "$RUNS/record_bdg$SFX.log" 2>&1 && touch "$DSG/.done"
+fi
+lap recorded_dagger
+for T in $TS; do
+  finetune "$RUNS/bdg_t$T$SFX" "$RUNS/bw_t$T$SFX/final" "$DSG" 600 2 9:15:3 10 300 --delta 7 --threads "$(threads "$T")" &
+done
+wait
+lap trained
+
+CELLS=""
+for T in $TS; do case $T in 1) CELLS="$CELLS t1" ;; 3) CELLS="$CELLS t3" ;; 5) CELLS="$CELLS t5s t5x1" ;; esac; done
+for stage in bdg bw; do
+  # shellcheck disable=SC2086  # the cell list splits on purpose
+  STAGE=$stage SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 SKIP_DONE=1 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
+done
+lap evaluated
