@@ -360,3 +360,15 @@ def test_shell_game_budget_recipe_chains_its_stages_from_its_own_recordings(tmp_
     assert outs(log, "eval") == {f"eval/{s}_none_{c}_i7" for s in ("bdg", "bw") for c in ("t1", "t5s", "t5x1")}
     assert "evaluated" in (runs / "budget_times.txt").read_text()
     assert run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5") == []
+
+
+def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) -> None:
+    """report_shell_game_budget.sh RUNS 0: every cell the budget run evaluated and every stage's training log."""
+    runs = tmp_path / "runs"
+    made = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "3", "5")
+    (runs / "notes_budget.md").write_text("notes")
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_budget.sh", str(runs), "0")
+    evals, logs = report_inputs(entry, runs)
+    assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"} and len(evals) == 8
+    assert logs == {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train"} and len(logs) == 1 + 6 * 3
+    assert arg(entry, "--name") == "shell_game_budget"
