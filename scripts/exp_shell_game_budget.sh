@@ -16,9 +16,10 @@
 #  4) the cells: 100 episodes (seeds 100000..), no shuffle, the policy every 7 frames: T=1, T=3, T=5 sliding, T=5 run
 #     at T=1, for bdg and (learning curve) bw.
 # Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in
-# parallel, T=5 on THREADS_T5 torch threads (default 2), the others on one. Resumes: a stage with a final checkpoint,
-# a cell with its JSON and a finished recording are skipped. The wall times go to $RUNS/budget_times.txt.
-# Usage: scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]   (session 28: /work/runs20 0 1 5)
+# parallel, one torch thread each (THREADS_T5=2 gives T=5 two: beside the other T that ran 3x slower, session 28).
+# Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
+# (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
+# Usage: scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]   (session 28: /work/runs20 0 1 3 5)
 set -euo pipefail
 RUNS=${1:-/work/runs20}
 SEED=${2:-0}
@@ -26,7 +27,7 @@ shift $(( $# > 2 ? 2 : $# )) || true
 TS=${*:-1 3 5}
 HERE=$(dirname "$0")
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
-THREADS_T5=${THREADS_T5:-2}
+THREADS_T5=${THREADS_T5:-1}
 DS=$RUNS/sg_b240
 DSG=$RUNS/sg_bdg$SFX
 mkdir -p "$RUNS"

@@ -335,7 +335,8 @@ def test_shell_game_run6_report_collects_before_and_after_the_swap_round(tmp_pat
 def test_shell_game_budget_recipe_chains_its_stages_from_its_own_recordings(tmp_path: Path) -> None:
     """scripts/exp_shell_game_budget.sh RUNS 0 1 5 (session 28): its own 240 noisy demonstrations, the single-frame
     stage shared by every T, five stages per T each from the one before (T=5 on two threads), a DAgger round driven by
-    bw's T=5 model on a copy of the demonstrations, the cells of bdg and bw; a rerun does nothing."""
+    bw's T=5 model on a copy of the demonstrations, the cells of bdg and bw; a rerun does nothing. Every T trains on
+    one torch thread (two for T=5 beside the others ran 3x slower)."""
     runs = tmp_path / "runs"
     log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5")
     demos, dagger = [e for e in log if e["command"] == "record"]
@@ -351,7 +352,7 @@ def test_shell_game_budget_recipe_chains_its_stages_from_its_own_recordings(tmp_
         for stage in chain:
             entry = by_out(log, f"{stage}_t{t}")
             assert os.path.relpath(arg(entry, "--init"), runs) == f"{previous}/final", stage
-            assert arg(entry, "--frames") == str(t) and arg(entry, "--threads") == ("2" if t == 5 else "1")
+            assert arg(entry, "--frames") == str(t) and arg(entry, "--threads") == "1"
             assert arg(entry, "--dataset") == str(runs / ("sg_bdg" if stage == "bdg" else "sg_b240"))
             previous = f"{stage}_t{t}"
         assert (arg(by_out(log, f"b2a_t{t}"), "--interval"), arg(by_out(log, f"b2a_t{t}"), "--mask")) == ("random", "sample")
