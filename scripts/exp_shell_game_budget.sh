@@ -50,6 +50,13 @@ B1=$RUNS/b1_t1$SFX
 lap b1
 
 threads() { [ "$1" = 5 ] && echo "$THREADS_T5" || echo 1; }
+# finished STAGE: every T of this call has STAGE's final model (the T lanes run in the background, where a failed
+# stage does not stop the script)
+finished() {
+  for T in $TS; do
+    [ -f "$RUNS/$1_t$T$SFX/final/model.safetensors" ] || { echo "stage $1 did not finish for T=$T: see $RUNS/*_t$T$SFX.log" >&2; exit 1; }
+  done
+}
 for T in $TS; do
   (
     th="--threads $(threads "$T")"
@@ -62,10 +69,11 @@ for T in $TS; do
   ) &
 done
 wait
+finished bw
 lap bw
 
 if [ ! -f "$DSG/.done" ]; then
-  [ -f "$RUNS/bw_t5$SFX/final/model.safetensors" ] || { echo "the DAgger round needs bw's T=5 model" >&2; exit 1; }
+  [ -f "$RUNS/bw_t5$SFX/final/model.safetensors" ] || { echo "the DAgger round needs bw's T=5 model: run T=5 first" >&2; exit 1; }
   [ -d "$DSG" ] || { cp -r "$DS" "$DSG"; rm -f "$DSG/.done"; }
   $PY -m streampi.cli record "${GAME[@]}" --episodes 360 --out "$DSG" --resume --seed $((7000 + 500 * SEED)) --interval 7 \
       --driver "$RUNS/bw_t5$SFX/final" --driver-frames 5 > "$RUNS/record_bdg$SFX.log" 2>&1 && touch "$DSG/.done"
@@ -75,6 +83,7 @@ for T in $TS; do
   finetune "$RUNS/bdg_t$T$SFX" "$RUNS/bw_t$T$SFX/final" "$DSG" 600 2 9:15:3 10 300 --delta 7 --threads "$(threads "$T")" &
 done
 wait
+finished bdg
 lap trained
 
 CELLS=""

@@ -373,3 +373,14 @@ def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) 
     assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"} and len(evals) == 8
     assert logs == {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train"} and len(logs) == 1 + 6 * 3
     assert arg(entry, "--name") == "shell_game_budget"
+
+
+def test_shell_game_budget_recipe_stops_when_a_stage_of_some_T_failed(tmp_path: Path) -> None:
+    """A T lane whose stage fails (here: its init is missing) stops the script before the DAgger round, naming it."""
+    runs = tmp_path / "runs"
+    (runs / "b2ax_t1").mkdir(parents=True)
+    (runs / "b2ax_t1" / "final").write_text("not a checkpoint directory")  # the stand-in cannot write into it
+    with pytest.raises(subprocess.CalledProcessError) as failed:
+        run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5")
+    assert "stage bw did not finish for T=1" in failed.value.stderr
+    assert not (runs / "sg_bdg").exists()
