@@ -5,22 +5,18 @@
 # Usage: scripts/report_shell_game_budget.sh [run_dir] [seed]   (session 28: /work/runs20 0)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. scripts/shell_game_common.sh  # stage_logs
 RUNS=${1:-/work/runs20}
 SEED=${2:-0}
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 EVALS=""
-LOGS=""
 for stage in bdg bw; do
   for c in t1 t3 t5s t5x1; do
     f="$RUNS/eval/${stage}${SFX}_none_${c}_i7.json"
     [ -f "$f" ] && EVALS="$EVALS $f"
   done
 done
-for stage in b1 b2a b2ax b2ad b2am bw bdg; do
-  for T in 1 3 5; do
-    [ -f "$RUNS/${stage}_t$T$SFX/final/model.safetensors" ] && LOGS="$LOGS $RUNS/${stage}_t$T$SFX/train_log.jsonl"
-  done
-done
+LOGS=$(stage_logs "$RUNS" "$SFX" b1 b2a b2ax b2ad b2am bw bdg)
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name shell_game_budget --eval $EVALS --train-log $LOGS \
     --notes-file "$RUNS/notes_budget.md"

@@ -6,22 +6,18 @@
 # Usage: scripts/report_shell_game_run6.sh [run5_dir] [run6_dir] [seed]   (session 27: /work/runs13 /work/runs17 2)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. scripts/shell_game_common.sh  # stage_logs
 RUNS5=${1:-/work/runs5}
 RUNS=${2:-/work/runs17}
 SEED=${3:-0}
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 EVALS=""
-LOGS=""
 for c in t1 t3 t5s; do
   for f in "$RUNS5/eval/w7dg${SFX}_easy_${c}_i7.json" "$RUNS/eval/sw1${SFX}_easy_${c}_i7.json" "$RUNS/eval/sw1m${SFX}_easy_${c}_i7.json"; do
     [ -f "$f" ] && EVALS="$EVALS $f"
   done
 done
-for stage in sw1 sw1d sw1m; do
-  for T in 1 3 5; do
-    [ -f "$RUNS/${stage}_t$T$SFX/final/model.safetensors" ] && LOGS="$LOGS $RUNS/${stage}_t$T$SFX/train_log.jsonl"
-  done
-done
+LOGS=$(stage_logs "$RUNS" "$SFX" sw1 sw1d sw1m)
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name shell_game_run6 --eval $EVALS --train-log $LOGS \
     --notes-file "$RUNS/notes_run6.md"

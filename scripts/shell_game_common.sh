@@ -17,3 +17,16 @@ finetune() {
       --steps "$steps" --lr 3e-4 --warmup 10 --val-every "$val_every" --save-every 100 --focus "$focus" \
       --interval fixed --delta 5 --mask none --frames "$T" --init "$init" "$@" ${EXTRA:-} --out "$out" > "$out.log" 2>&1
 }
+
+# stage_logs RUNS SFX STAGE...: the train_log.jsonl of every STAGE_t<T>SFX (T = 1, 3, 5) under RUNS that finished,
+# space-separated (what a report script hands to `experiments report --train-log`)
+stage_logs() {
+  local runs=$1 sfx=$2 stage T
+  shift 2
+  for stage in "$@"; do
+    for T in 1 3 5; do
+      [ -f "$runs/${stage}_t$T$sfx/final/model.safetensors" ] && printf ' %s' "$runs/${stage}_t$T$sfx/train_log.jsonl"
+    done
+  done
+  return 0
+}
