@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Collects scripts/exp_shell_game_budget.sh's run into docs/results/shell_game_budget.{md,json,png}: the cells of bdg
-# (the final stage) and bw (before the DAgger round) and every stage's training log (their wall times); the text above
+# (the final stage) and bw (before the DAgger round), with bdg's T=5 model also run at T=3, tumbling and with the
+# interval jittered when those cells were evaluated (exp_shell_game_eval.sh t5x3 t5t t5j), and every stage's
+# training log (their wall times); the text above
 # the table is $RUNS/notes_budget.md (the script's budget_times.txt holds the whole run's laps).
 # Usage: scripts/report_shell_game_budget.sh [run_dir] [seed]   (session 28: /work/runs20 0)
 set -euo pipefail
@@ -11,7 +13,7 @@ SEED=${2:-0}
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 EVALS=""
 for stage in bdg bw; do
-  for c in t1 t3 t5s t5x1; do
+  for c in t1 t3 t5s t5x1 t5x3 t5t t5j; do
     f="$RUNS/eval/${stage}${SFX}_none_${c}_i7.json"
     [ -f "$f" ] && EVALS="$EVALS $f"
   done

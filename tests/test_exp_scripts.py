@@ -367,10 +367,12 @@ def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) 
     """report_shell_game_budget.sh RUNS 0: every cell the budget run evaluated and every stage's training log."""
     runs = tmp_path / "runs"
     made = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "3", "5")
+    made += run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs), "100", "1", "t5x3", "t5t", "t5j",
+                          STAGE="bdg", SWAPS="none", INTERVAL="7", SUFFIX="_i7")  # session 28's extra cells
     (runs / "notes_budget.md").write_text("notes")
     (entry,) = run_with_fake(tmp_path, "report_shell_game_budget.sh", str(runs), "0")
     evals, logs = report_inputs(entry, runs)
-    assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"} and len(evals) == 8
+    assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"} and len(evals) == 8 + 3
     assert logs == {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train"} and len(logs) == 1 + 6 * 3
     assert arg(entry, "--name") == "shell_game_budget"
 
