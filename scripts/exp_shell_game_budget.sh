@@ -31,16 +31,16 @@ THREADS_T5=${THREADS_T5:-1}
 DS=$RUNS/sg_b240
 DSG=$RUNS/sg_bdg$SFX
 mkdir -p "$RUNS"
-. "$HERE/shell_game_common.sh"  # MODEL, PY and finetune()
+. "$HERE/shell_game_common.sh"  # MODEL, PY, finetune() and dagger_round()
 TIMES=$RUNS/budget_times.txt
 T0=$(date +%s)
 lap() { echo "$1 $(( $(date +%s) - T0 )) s" | tee -a "$TIMES"; }  # seconds since this call started
 echo "# $(date -u +%FT%TZ) exp_shell_game_budget.sh $RUNS $SEED $TS" >> "$TIMES"
-GAME=(--task shell_game --workers 2 --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0)
 
 if [ ! -f "$DS/.done" ]; then
-  $PY -m streampi.cli record "${GAME[@]}" --episodes 240 --out "$DS" --resume --perturb-std 0.03 --perturb-gripper-std 0.003 \
-      > "$RUNS/record_b240.log" 2>&1 && touch "$DS/.done"
+  $PY -m streampi.cli record --task shell_game --episodes 240 --out "$DS" --workers 2 --resume --option swaps=none \
+      --option level=touch --instruction "find the ball" --codec libx264 --crf 0 --perturb-std 0.03 \
+      --perturb-gripper-std 0.003 > "$RUNS/record_b240.log" 2>&1 && touch "$DS/.done"
 fi
 lap recorded
 B1=$RUNS/b1_t1$SFX
@@ -72,12 +72,7 @@ wait
 finished bw
 lap bw
 
-if [ ! -f "$DSG/.done" ]; then
-  [ -f "$RUNS/bw_t5$SFX/final/model.safetensors" ] || { echo "the DAgger round needs bw's T=5 model: run T=5 first" >&2; exit 1; }
-  [ -d "$DSG" ] || { cp -r "$DS" "$DSG"; rm -f "$DSG/.done"; }
-  $PY -m streampi.cli record "${GAME[@]}" --episodes 360 --out "$DSG" --resume --seed $((7000 + 500 * SEED)) --interval 7 \
-      --driver "$RUNS/bw_t5$SFX/final" --driver-frames 5 > "$RUNS/record_bdg$SFX.log" 2>&1 && touch "$DSG/.done"
-fi
+dagger_round "$DSG" "$DS" "$RUNS/bw_t5$SFX/final" $((7000 + 500 * SEED)) 120 none 7 "$RUNS/record_bdg$SFX.log"
 lap recorded_dagger
 for T in $TS; do
   finetune "$RUNS/bdg_t$T$SFX" "$RUNS/bw_t$T$SFX/final" "$DSG" 600 2 9:15:3 10 300 --delta 7 --threads "$(threads "$T")" &

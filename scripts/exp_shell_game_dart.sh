@@ -30,7 +30,7 @@ ROUNDS=${ROUNDS:-2}            # DAgger rounds (the committed results: see docs/
 EXTRA=${EXTRA:-}               # e.g. "--interval random --mask sample" (the paper's sampling)
 TAG=${TAG:-}
 mkdir -p "$RUNS"
-. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY and finetune()
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY, finetune() and dagger_round()
 # 90 episodes without shuffles (seeds 0..), lossless x264 so training frames match live renders closely
 [ -f "$DS/meta/info.json" ] || $PY -m streampi.cli record --task shell_game --episodes 90 --out "$DS" --workers 2 \
     --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
@@ -55,13 +55,7 @@ PREV=dt2; PREV_DS=$DS2
 for K in $(seq 1 "$ROUNDS"); do
   NAME=$([ "$K" = 1 ] && echo dg || echo "dg$K")
   DSK=$RUNS/$([ "$K" = 1 ] && echo sg_dagger || echo "sg_dagger$K")
-  if [ ! -f "$DSK/.done" ]; then
-    [ -f "$RUNS/$PREV${TAG}_t5$SFX/final/model.safetensors" ] || { echo "DAgger round $K needs $PREV's T=5 model" >&2; exit 1; }
-    [ -d "$DSK" ] || { cp -r "$PREV_DS" "$DSK"; rm -f "$DSK/.done"; }
-    $PY -m streampi.cli record --task shell_game --episodes $((240 + 120 * K)) --out "$DSK" --workers 2 --seed $((1000 * K)) --resume \
-        --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
-        --driver "$RUNS/$PREV${TAG}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_$NAME.log" 2>&1 && touch "$DSK/.done"
-  fi
+  dagger_round "$DSK" "$PREV_DS" "$RUNS/$PREV${TAG}_t5$SFX/final" $((1000 * K)) 120 none 5 "$RUNS/record_$NAME.log"
   for T in $TS; do
     finetune "$RUNS/$NAME${TAG}_t$T$SFX" "$RUNS/$PREV${TAG}_t$T$SFX/final" "$DSK" "$STEPS3" 2 9:15:3 10 300 &
   done

@@ -28,20 +28,9 @@ SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 EPISODES=${EPISODES:-240}
 STEPS=${STEPS:-600}
 mkdir -p "$RUNS"
-. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY and finetune()
-# dagger_round NAME FROM_DATASET DRIVER FIRST_SEED: FROM_DATASET copied to $RUNS/sg_NAME$SFX and $EPISODES 0-1 swap
-# episodes driven by the T=5 checkpoint DRIVER every 7 frames and labelled by the expert appended (skipped once done)
-dagger_round() {
-  local ds=$RUNS/sg_$1$SFX
-  [ -f "$ds/.done" ] && return 0
-  [ -d "$ds" ] || cp -r "$2" "$ds"
-  local total=$(( $(${PY} -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$2/meta/info.json") + EPISODES ))
-  $PY -m streampi.cli record --task shell_game --episodes "$total" --out "$ds" --workers 2 --seed "$4" --resume \
-      --option swaps=easy --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
-      --interval 7 --driver "$3" --driver-frames 5 > "$RUNS/record_$1$SFX.log" 2>&1 && touch "$ds/.done"
-}
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY, finetune() and dagger_round()
 DS=$RUNS/sg_sw1$SFX
-dagger_round sw1 "$RUNS5/sg_w7dg$SFX" "$RUNS5/w7dg_t5$SFX/final" $((8000 + 500 * SEED))
+dagger_round "$DS" "$RUNS5/sg_w7dg$SFX" "$RUNS5/w7dg_t5$SFX/final" $((8000 + 500 * SEED)) "$EPISODES" easy 7 "$RUNS/record_sw1$SFX.log"
 for T in $TS; do
   finetune "$RUNS/sw1_t$T$SFX" "$RUNS5/w7dg_t$T$SFX/final" "$DS" "$STEPS" 2 9:26:3 10 300 --delta 7 &
 done
@@ -56,7 +45,7 @@ for T in $TS; do
 done
 wait
 [ "${ROUND2:-0}" = 1 ] || exit 0
-dagger_round sw2 "$DS" "$RUNS/sw1m_t5$SFX/final" $((8250 + 500 * SEED))
+dagger_round "$RUNS/sg_sw2$SFX" "$DS" "$RUNS/sw1m_t5$SFX/final" $((8250 + 500 * SEED)) "$EPISODES" easy 7 "$RUNS/record_sw2$SFX.log"
 for T in $TS; do
   finetune "$RUNS/sw2_t$T$SFX" "$RUNS/sw1m_t$T$SFX/final" "$RUNS/sg_sw2$SFX" "$STEPS" 2 9:26:3 10 300 --delta 7 &
 done

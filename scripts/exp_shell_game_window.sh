@@ -22,7 +22,7 @@ STEPS2=${STEPS2:-600}
 DAGGER=${DAGGER:-1}  # 0: stop after w7
 INIT_SFX=${INIT_SFX-$SFX}  # which run-4 models to start from ("" = seed 0's)
 mkdir -p "$RUNS"
-. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY and finetune()
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY, finetune() and dagger_round()
 W=w$DELTA
 for T in $TS; do
   finetune "$RUNS/${W}_t$T$SFX" "$RUNS4/dg4_t$T$INIT_SFX/final" "$RUNS4/sg_dagger4" "$STEPS" 2 9:15:3 10 500 --delta "$DELTA" &
@@ -30,12 +30,7 @@ done
 wait
 [ "$DAGGER" = 1 ] || exit 0
 DSK=$RUNS/sg_${W}dg$SFX
-if [ ! -f "$DSK/.done" ]; then
-  [ -d "$DSK" ] || cp -r "$RUNS4/sg_dagger4" "$DSK"
-  $PY -m streampi.cli record --task shell_game --episodes 840 --out "$DSK" --workers 2 --seed $((5000 + 500 * SEED)) --resume \
-      --option swaps=none --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
-      --interval "$DELTA" --driver "$RUNS/${W}_t5$SFX/final" --driver-frames 5 > "$RUNS/record_${W}dg$SFX.log" 2>&1 && touch "$DSK/.done"
-fi
+dagger_round "$DSK" "$RUNS4/sg_dagger4" "$RUNS/${W}_t5$SFX/final" $((5000 + 500 * SEED)) 120 none "$DELTA" "$RUNS/record_${W}dg$SFX.log"
 for T in $TS; do
   finetune "$RUNS/${W}dg_t$T$SFX" "$RUNS/${W}_t$T$SFX/final" "$DSK" "$STEPS2" 2 9:15:3 10 300 --delta "$DELTA" &
 done

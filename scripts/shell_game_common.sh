@@ -30,3 +30,18 @@ stage_logs() {
   done
   return 0
 }
+
+# dagger_round OUT FROM DRIVER FIRST_SEED EPISODES SWAPS INTERVAL LOG: one DAgger recording. FROM (a dataset) is copied
+# to OUT and EPISODES more episodes of swap set SWAPS (seeds FIRST_SEED..) are appended, driven by the T=5 checkpoint
+# DRIVER every INTERVAL frames and labelled by the expert; the recorder's output goes to LOG. OUT/.done marks a finished
+# round, which is skipped; a marker copied from FROM is dropped, so an interrupted round resumes instead.
+dagger_round() {
+  local out=$1 from=$2 driver=$3 seed=$4 added=$5 swaps=$6 interval=$7 log=$8
+  [ -f "$out/.done" ] && return 0
+  [ -f "$driver/model.safetensors" ] || { echo "the DAgger round $out needs the T=5 model $driver" >&2; exit 1; }
+  [ -d "$out" ] || { cp -r "$from" "$out"; rm -f "$out/.done"; }
+  local total=$(( $($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$from/meta/info.json") + added ))
+  $PY -m streampi.cli record --task shell_game --episodes "$total" --out "$out" --workers 2 --seed "$seed" --resume \
+      --option swaps="$swaps" --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
+      --interval "$interval" --driver "$driver" --driver-frames 5 > "$log" 2>&1 && touch "$out/.done"
+}

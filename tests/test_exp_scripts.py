@@ -334,7 +334,7 @@ def test_shell_game_run6_report_collects_before_and_after_the_swap_round(tmp_pat
 
 def test_shell_game_budget_recipe_chains_its_stages_from_its_own_recordings(tmp_path: Path) -> None:
     """scripts/exp_shell_game_budget.sh RUNS 0 1 5 (session 28): its own 240 noisy demonstrations, the single-frame
-    stage shared by every T, five stages per T each from the one before (T=5 on two threads), a DAgger round driven by
+    stage shared by every T, five stages per T each from the one before, a DAgger round driven by
     bw's T=5 model on a copy of the demonstrations, the cells of bdg and bw; a rerun does nothing. Every T trains on
     one torch thread (two for T=5 beside the others ran 3x slower)."""
     runs = tmp_path / "runs"
