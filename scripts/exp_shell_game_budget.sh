@@ -15,8 +15,11 @@
 #     labelled by the expert and added to the 240; 600 steps from bw for every T (run 5's w7dg);
 #  4) the cells: 100 episodes (seeds 100000..), no shuffle, the policy every 7 frames: T=1, T=3, T=5 sliding, T=5 run
 #     at T=1, for bdg and (learning curve) bw.
-# Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in
-# parallel, one torch thread each (THREADS_T5=2 gives T=5 two: beside the other T that ran 3x slower, session 28).
+# Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in two
+# lanes, one per core (lanes()): the largest T alone, the other T one after another, largest first, one torch thread
+# each; once the second lane has finished, the largest T's next stages take both cores (two threads). Session 28 ran
+# every T in parallel: three processes on two cores, T=5 on about 1.3 s a step, and the lane of T=1 and T=3 idle for
+# the last half of it; four threads on two cores made T=5 3x slower still.
 # Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
 # (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
 # Usage: scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]   (session 28: /work/runs20 0 1 3 5)
@@ -27,7 +30,6 @@ shift $(( $# > 2 ? 2 : $# )) || true
 TS=${*:-1 3 5}
 HERE=$(dirname "$0")
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
-THREADS_T5=${THREADS_T5:-1}
 DS=$RUNS/sg_b240
 DSG=$RUNS/sg_bdg$SFX
 mkdir -p "$RUNS"
@@ -49,35 +51,50 @@ B1=$RUNS/b1_t1$SFX
     --warmup 30 --val-every 200 --save-every 200 --focus 10:60:4 --out "$B1" > "$B1.log" 2>&1
 lap b1
 
-threads() { [ "$1" = 5 ] && echo "$THREADS_T5" || echo 1; }
-# finished STAGE: every T of this call has STAGE's final model (the T lanes run in the background, where a failed
-# stage does not stop the script)
+TOP=$(printf '%s\n' $TS | sort -n | tail -1)  # the largest T: the lane that gets both cores at the end
+REST=$(for T in $TS; do if [ "$T" != "$TOP" ]; then echo "$T"; fi; done | sort -rn)
+LANE_DONE=$RUNS/.rest_lane_done$SFX  # the other lane has finished this phase
+# threads T: torch threads for T's next stage: both cores for the largest T once the other lane is done, else one
+threads() { if [ "$1" = "$TOP" ] && [ -f "$LANE_DONE" ]; then echo 2; else echo 1; fi; }
+# lanes PHASE FN: FN T for every T, in the two lanes; a lap per T when its FN returns
+lanes() {
+  local phase=$1 fn=$2
+  if [ -n "$REST" ]; then rm -f "$LANE_DONE"; else touch "$LANE_DONE"; fi  # no second lane: both cores from the start
+  # shellcheck disable=SC2086  # REST splits on purpose
+  ( for T in $REST; do "$fn" "$T"; lap "${phase}_t$T"; done; touch "$LANE_DONE" ) &
+  ( "$fn" "$TOP"; lap "${phase}_t$TOP" ) &
+  wait
+  rm -f "$LANE_DONE"
+}
+# finished STAGE: every T of this call has STAGE's final model (a failed stage stops only its lane, in the background)
 finished() {
   for T in $TS; do
     [ -f "$RUNS/$1_t$T$SFX/final/model.safetensors" ] || { echo "stage $1 did not finish for T=$T: see $RUNS/*_t$T$SFX.log" >&2; exit 1; }
   done
 }
-for T in $TS; do
-  (
-    th="--threads $(threads "$T")"
-    finetune "$RUNS/b2a_t$T$SFX" "$B1/final" "$DS" 300 20 9:15:60 10 150 --interval random --mask sample --lr 1e-3 --warmup 20 $th
-    finetune "$RUNS/b2ax_t$T$SFX" "$RUNS/b2a_t$T$SFX/final" "$DS" 400 20 9:15:60 10 200 --lr 1e-3 --min-lr-ratio 0.5 $th
-    finetune "$RUNS/b2ad_t$T$SFX" "$RUNS/b2ax_t$T$SFX/final" "$DS" 250 20 9:15:100000 10 1000 --batch-size 64 --lr 1e-3 \
-        --warmup 5 --min-lr-ratio 1.0 $th
-    finetune "$RUNS/b2am_t$T$SFX" "$RUNS/b2ad_t$T$SFX/final" "$DS" 200 4 9:15:20 10 100 $th
-    finetune "$RUNS/bw_t$T$SFX" "$RUNS/b2am_t$T$SFX/final" "$DS" 600 2 9:15:5 10 300 --delta 7 $th
-  ) &
-done
-wait
+# before_dagger T: b2a .. bw for one T, each stage on threads() decided when it starts
+before_dagger() {
+  local T=$1
+  finetune "$RUNS/b2a_t$T$SFX" "$B1/final" "$DS" 300 20 9:15:60 10 150 --interval random --mask sample --lr 1e-3 \
+      --warmup 20 --threads "$(threads "$T")"
+  finetune "$RUNS/b2ax_t$T$SFX" "$RUNS/b2a_t$T$SFX/final" "$DS" 400 20 9:15:60 10 200 --lr 1e-3 --min-lr-ratio 0.5 \
+      --threads "$(threads "$T")"
+  finetune "$RUNS/b2ad_t$T$SFX" "$RUNS/b2ax_t$T$SFX/final" "$DS" 250 20 9:15:100000 10 1000 --batch-size 64 --lr 1e-3 \
+      --warmup 5 --min-lr-ratio 1.0 --threads "$(threads "$T")"
+  finetune "$RUNS/b2am_t$T$SFX" "$RUNS/b2ad_t$T$SFX/final" "$DS" 200 4 9:15:20 10 100 --threads "$(threads "$T")"
+  finetune "$RUNS/bw_t$T$SFX" "$RUNS/b2am_t$T$SFX/final" "$DS" 600 2 9:15:5 10 300 --delta 7 --threads "$(threads "$T")"
+}
+after_dagger() {  # T: bdg for one T
+  local T=$1
+  finetune "$RUNS/bdg_t$T$SFX" "$RUNS/bw_t$T$SFX/final" "$DSG" 600 2 9:15:3 10 300 --delta 7 --threads "$(threads "$T")"
+}
+lanes bw before_dagger
 finished bw
 lap bw
 
 dagger_round "$DSG" "$DS" "$RUNS/bw_t5$SFX/final" $((7000 + 500 * SEED)) 120 none 7 "$RUNS/record_bdg$SFX.log"
 lap recorded_dagger
-for T in $TS; do
-  finetune "$RUNS/bdg_t$T$SFX" "$RUNS/bw_t$T$SFX/final" "$DSG" 600 2 9:15:3 10 300 --delta 7 --threads "$(threads "$T")" &
-done
-wait
+lanes bdg after_dagger
 finished bdg
 lap trained
 

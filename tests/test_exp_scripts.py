@@ -335,8 +335,8 @@ def test_shell_game_run6_report_collects_before_and_after_the_swap_round(tmp_pat
 def test_shell_game_budget_recipe_chains_its_stages_from_its_own_recordings(tmp_path: Path) -> None:
     """scripts/exp_shell_game_budget.sh RUNS 0 1 5 (session 28): its own 240 noisy demonstrations, the single-frame
     stage shared by every T, five stages per T each from the one before, a DAgger round driven by
-    bw's T=5 model on a copy of the demonstrations, the cells of bdg and bw; a rerun does nothing. Every T trains on
-    one torch thread (two for T=5 beside the others ran 3x slower)."""
+    bw's T=5 model on a copy of the demonstrations, the cells of bdg and bw; a rerun does nothing. The smaller T train
+    on one torch thread; T=5 on one, or on two for the stages it starts after the other lane has finished."""
     runs = tmp_path / "runs"
     log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5")
     demos, dagger = [e for e in log if e["command"] == "record"]
@@ -352,7 +352,7 @@ def test_shell_game_budget_recipe_chains_its_stages_from_its_own_recordings(tmp_
         for stage in chain:
             entry = by_out(log, f"{stage}_t{t}")
             assert os.path.relpath(arg(entry, "--init"), runs) == f"{previous}/final", stage
-            assert arg(entry, "--frames") == str(t) and arg(entry, "--threads") == "1"
+            assert arg(entry, "--frames") == str(t) and arg(entry, "--threads") in ({"1"} if t == 1 else {"1", "2"})
             assert arg(entry, "--dataset") == str(runs / ("sg_bdg" if stage == "bdg" else "sg_b240"))
             previous = f"{stage}_t{t}"
         assert (arg(by_out(log, f"b2a_t{t}"), "--interval"), arg(by_out(log, f"b2a_t{t}"), "--mask")) == ("random", "sample")
@@ -361,6 +361,21 @@ def test_shell_game_budget_recipe_chains_its_stages_from_its_own_recordings(tmp_
     assert outs(log, "eval") == {f"eval/{s}_none_{c}_i7" for s in ("bdg", "bw") for c in ("t1", "t5s", "t5x1")}
     assert "evaluated" in (runs / "budget_times.txt").read_text()
     assert run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5") == []
+
+
+def test_shell_game_budget_lanes_run_the_smaller_T_in_turn_and_give_the_largest_both_cores_after(tmp_path: Path) -> None:
+    """Two lanes, one per core: T=3 then T=1 on one thread each, beside T=5; T=5 alone (nothing left for the second
+    lane) trains every stage on two threads."""
+    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(tmp_path / "runs"), "0", "1", "3", "5")
+    rest = [e["out"] for e in log if e["command"] == "train" and e["out"].endswith(("_t1", "_t3")) and e["out"] != "b1_t1"]
+    assert rest == [f"{s}_t{t}" for t in (3, 1) for s in ("b2a", "b2ax", "b2ad", "b2am", "bw")] + ["bdg_t3", "bdg_t1"]
+    assert {arg(e, "--threads") for e in log if e["out"] in rest} == {"1"}
+    times = (tmp_path / "runs" / "budget_times.txt").read_text()
+    assert all(f"{phase}_t{t} " in times for phase in ("bw", "bdg") for t in (1, 3, 5))
+    alone = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(tmp_path / "alone"), "1", "5")
+    stages = [e for e in alone if e["command"] == "train" and e["out"].endswith("_t5_s1")]
+    assert len(stages) == 6 and {arg(e, "--threads") for e in stages} == {"2"}
+    assert not list((tmp_path / "alone").glob(".rest_lane_done*"))
 
 
 def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) -> None:
