@@ -1,7 +1,8 @@
 """Stands in for ``python`` under scripts/exp_main_table.sh in tests/test_exp_scripts.py (``PY="python this.py"``).
 
 ``-m streampi.cli record|train|eval`` and ``-m streampi.experiments pick-looking`` do no work: each writes the files
-the script looks for next (a finished recorder's summary line, ``final/`` and ``last/config.json``, ``<out>.json``, a
+the script looks for next (a finished recorder's summary line, ``final/``, ``last/config.json`` and a
+``train_log.jsonl`` whose step costs T / threads seconds, ``<out>.json``, a
 pick; ``report`` nothing) and appends one JSON line to $FAKE_LOG: the subcommand, its ``--out`` and its flags. ``-c CODE ARGS`` (the
 script's ``json_get``) runs the code for real.
 """
@@ -41,6 +42,9 @@ def train(args: list[str]) -> None:
     (out / "last").mkdir(parents=True, exist_ok=True)
     config = {"extra": {"train": {"seed": int(flag(args, "--seed")), "frames": int(flag(args, "--frames"))}}}
     (out / "last" / "config.json").write_text(json.dumps(config))
+    steps, cost = int(flag(args, "--steps")), int(flag(args, "--frames")) / int(flag(args, "--threads", "1"))
+    log = [{"step": s, "elapsed_s": round(s * cost, 2)} for s in range(10, steps + 1, 10)]  # 1 s a frame a step
+    (out / "train_log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in log))
     if flag(args, "--stop-at") is None:  # a run stopped early has no final checkpoint
         (out / "final").mkdir(exist_ok=True)
         (out / "final" / "model.safetensors").write_bytes(b"")

@@ -409,3 +409,19 @@ def test_shell_game_budget_recipe_stops_when_a_stage_of_some_T_failed(tmp_path: 
         run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5")
     assert "stage bw did not finish for T=1" in failed.value.stderr
     assert not (runs / "sg_bdg").exists()
+
+
+def test_budget_step_cost_bench_times_every_T_and_thread_count(tmp_path: Path) -> None:
+    """scripts/bench_budget_step_cost.sh RUNS 1: the bw stage for T = 5, 3, 1 on one and two threads from seed 1's b1,
+    a JSON line each and the table (the stand-in's steps cost T / threads seconds)."""
+    env = {**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(tmp_path / "log.jsonl")}
+    done = subprocess.run(["bash", str(REPO / "scripts" / "bench_budget_step_cost.sh"), str(tmp_path / "runs"), "1"],
+                          cwd=REPO, env=env, check=True, capture_output=True, text=True, timeout=120)
+    lines = done.stdout.splitlines()
+    rows = [json.loads(line) for line in lines if line.startswith("{")]
+    assert [(r["frames"], r["threads"]) for r in rows] == [(t, n) for t in (5, 3, 1) for n in (1, 2)]
+    assert all(r["s_per_step"] == r["frames"] / r["threads"] for r in rows)
+    assert "| 2 | 0.50 | 1.50 | 2.50 |" in lines
+    logged = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert {arg(e, "--init") for e in logged} == {str(tmp_path / "runs" / "b1_t1_s1" / "final")}
+    assert {(arg(e, "--delta"), arg(e, "--mask"), arg(e, "--batch-size")) for e in logged} == {("7", "none", "32")}
