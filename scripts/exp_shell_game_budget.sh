@@ -18,11 +18,11 @@
 # Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in two
 # lanes, one per core (lanes()): the largest T alone, the other T one after another, largest first, one torch thread
 # each; once the second lane has finished, the largest T's next stages take both cores (two threads). Session 28 ran
-# every T in parallel: three processes on two cores, T=5 on about 1.3 s a step, and the lane of T=1 and T=3 idle for
-# the last half of it; four threads on two cores made T=5 3x slower still.
+# every T in parallel: three processes on two cores, T=5 on about 1.3 s a step, and the second core idle once T=1 and
+# T=3 were done, for the last half of T=5's run; four threads on two cores made T=5 3x slower still.
 # Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
 # (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
-# Usage: scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]   (session 28: /work/runs20 0 1 3 5)
+# Usage: scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5)
 set -euo pipefail
 RUNS=${1:-/work/runs20}
 SEED=${2:-0}
