@@ -45,10 +45,12 @@ ROWS = (
         "level touch, no shuffle, δ=7 (the policy every 7 frames), five DAgger rounds (four at δ=5, one at δ=7); "
         "training seeds 0 / 1 / 2: seeds 0 and 2 each ran the whole chain from scratch (scripts/exp_shell_game_chain.sh), "
         "seed 1 only its last two stages, from seed 0's run-4 models", delta=7, trained=""),
-    Row("shell game, the budget recipe", "shell_game_budget", {t: (f"bdg_t{t}", f"bdg_t{t}_s1") for t in (1, 3, 5)},
+    Row("shell game, the budget recipe", "shell_game_budget",
+        {t: (f"bdg_t{t}", f"bdg_t{t}_s1", f"bdg_t{t}_s2") for t in (1, 3, 5)},
         "scripts/exp_shell_game_budget.sh: from nothing in one command, its own 240 noisy demonstrations and one DAgger "
-        "round, run 3's stages cut short, 3 200 steps per T; δ=7; seed 1 on two lanes (session 29): 63 min end to end, "
-        "56 of them training (seed 0, every T in parallel: 71.5 and 65)", delta=7, trained=""),
+        "round, run 3's stages cut short, 3 200 steps per T; δ=7; training seeds 0 / 1 / 2. Seeds 1 and 2 on two lanes "
+        "(session 29): 63 / 62 min end to end, 56 / 54 of them training; seed 0, every T in parallel: 71.5 and 65",
+        delta=7, trained=""),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
