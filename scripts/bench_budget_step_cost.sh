@@ -5,18 +5,16 @@
 # cores. Usage: scripts/bench_budget_step_cost.sh RUN_DIR SEED   (session 29: /work/runs21 1)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-. scripts/shell_game_common.sh  # MODEL, PY
+. scripts/shell_game_common.sh  # PY and finetune()
 RUNS=${1:?usage: $0 RUN_DIR SEED}
 SEED=${2:-0}
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 for T in 5 3 1; do
-  for threads in 1 2; do
-    $PY -m streampi.cli train --preset tiny --dataset "$RUNS/sg_b240" --val-episodes 10 --seed 0 --threads "$threads" \
-        --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha 2 --steps 70 --lr 3e-4 --warmup 10 \
-        --val-every 1000 --save-every 1000 --focus 9:15:5 --interval fixed --delta 7 --mask none --frames "$T" \
-        --init "$RUNS/b1_t1$SFX/final" --out "$OUT/t${T}_th$threads" > "$OUT/t${T}_th$threads.log" 2>&1
+  for threads in 1 2; do  # the recipe's bw stage (exp_shell_game_budget.sh) cut to 70 steps, validated never
+    finetune "$OUT/t${T}_th$threads" "$RUNS/b1_t1$SFX/final" "$RUNS/sg_b240" 70 2 9:15:5 10 1000 --delta 7 \
+        --threads "$threads" --seed 0
   done
 done
 # shellcheck disable=SC2016  # python code, not shell

@@ -25,15 +25,20 @@ def run_with_fake(tmp_path: Path, script: str, *args: str, **env: str) -> list[d
     """Runs scripts/SCRIPT ARGS with ``env`` and the stand-in python, and returns the commands it ran, one dict each
     (appended to tmp_path/log.jsonl), with their --out relative to tmp_path/runs."""
     runs, log = tmp_path / "runs", tmp_path / "log.jsonl"
-    full_env = {**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(log), **env}
     log.touch()
     start = len(log.read_text().splitlines())
-    subprocess.run(["bash", str(REPO / "scripts" / script), *args], cwd=REPO, env=full_env, check=True,
-                   capture_output=True, text=True, timeout=120)
+    run_under_fake(tmp_path, script, *args, **env)
     entries = [json.loads(line) for line in log.read_text().splitlines()[start:]]
     for e in entries:  # names relative to the run directory (pick-looking prints its pick: no --out)
         e["out"] = e["out"] and os.path.relpath(e["out"], runs)
     return entries
+
+
+def run_under_fake(tmp_path: Path, script: str, *args: str, **env: str) -> subprocess.CompletedProcess:
+    """Runs scripts/SCRIPT ARGS with ``env`` and the stand-in python logging to tmp_path/log.jsonl; its output."""
+    full_env = {**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(tmp_path / "log.jsonl"), **env}
+    return subprocess.run(["bash", str(REPO / "scripts" / script), *args], cwd=REPO, env=full_env, check=True,
+                          capture_output=True, text=True, timeout=120)
 
 
 def run_script(tmp_path: Path, task: str, seed: int, ts: str, **env: str) -> list[dict]:
@@ -414,10 +419,7 @@ def test_shell_game_budget_recipe_stops_when_a_stage_of_some_T_failed(tmp_path: 
 def test_budget_step_cost_bench_times_every_T_and_thread_count(tmp_path: Path) -> None:
     """scripts/bench_budget_step_cost.sh RUNS 1: the bw stage for T = 5, 3, 1 on one and two threads from seed 1's b1,
     a JSON line each and the table (the stand-in's steps cost T / threads seconds)."""
-    env = {**os.environ, "PY": f"{sys.executable} {FAKE}", "FAKE_LOG": str(tmp_path / "log.jsonl")}
-    done = subprocess.run(["bash", str(REPO / "scripts" / "bench_budget_step_cost.sh"), str(tmp_path / "runs"), "1"],
-                          cwd=REPO, env=env, check=True, capture_output=True, text=True, timeout=120)
-    lines = done.stdout.splitlines()
+    lines = run_under_fake(tmp_path, "bench_budget_step_cost.sh", str(tmp_path / "runs"), "1").stdout.splitlines()
     rows = [json.loads(line) for line in lines if line.startswith("{")]
     assert [(r["frames"], r["threads"]) for r in rows] == [(t, n) for t in (5, 3, 1) for n in (1, 2)]
     assert all(r["s_per_step"] == r["frames"] / r["threads"] for r in rows)
@@ -425,3 +427,5 @@ def test_budget_step_cost_bench_times_every_T_and_thread_count(tmp_path: Path) -
     logged = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert {arg(e, "--init") for e in logged} == {str(tmp_path / "runs" / "b1_t1_s1" / "final")}
     assert {(arg(e, "--delta"), arg(e, "--mask"), arg(e, "--batch-size")) for e in logged} == {("7", "none", "32")}
+    assert {(arg(e, "--seed"), arg(e, "--focus"), arg(e, "--time-alpha"), arg(e, "--steps")) for e in logged} == {
+        ("0", "9:15:5", "2", "70")}
