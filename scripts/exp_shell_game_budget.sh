@@ -13,13 +13,18 @@
 #     bw   600 steps with the history frames 7 apart, frames 9-14 5x, Beta(2, 1) (run 4's dt2 at run 5's spacing);
 #  3) bdg: one DAgger round, 120 episodes driven by bw's T=5 model every 7 frames (seeds 7000 + 500 * seed ..),
 #     labelled by the expert and added to the 240; 600 steps from bw for every T (run 5's w7dg);
+#  3b) bdg2, a second round (session 30), when bw's T=5 model completed fewer than ROUND2_BELOW % (80) of the
+#     episodes it drove in the first one (ROUNDS=auto; ROUNDS=1 never, ROUNDS=2 always). Training seed 1's bw
+#     completed 64 % and its bdg T=5 scored 72 %, below the target; seeds 0 and 2: 87 and 82 %, bdg 93 and 87 %.
+#     120 more episodes driven by bdg's T=5 model (seeds 7120 + 500 * seed ..), added to the first round's 360; 600 steps from bdg for every T;
 #  4) the cells: 100 episodes (seeds 100000..), no shuffle, the policy every 7 frames: T=1, T=3, T=5 sliding, T=5 run
-#     at T=1, for bdg and (learning curve) bw.
+#     at T=1, for the final stage (bdg2 when it ran, else bdg) and, for the learning curve, bdg and bw.
 # Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in two
 # lanes, one per core (lanes()): the largest T alone, the other T one after another, largest first, one torch thread
-# each; once the second lane has finished, the largest T's next stages take both cores (two threads). Session 28 ran
-# every T in parallel: three processes on two cores, T=5 on about 1.3 s a step, and the second core idle once T=1 and
-# T=3 were done, for the last half of T=5's run; four threads on two cores made T=5 3x slower still.
+# each; once the second lane has finished, the largest T takes both cores (two threads), from the next step of the
+# stage it is in (train --widen-when). Session 28 ran every T in parallel: three processes on two cores, T=5 on about
+# 1.3 s a step, and the second core idle once T=1 and T=3 were done, for the last half of T=5's run; four threads on
+# two cores made T=5 3x slower still.
 # Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
 # (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
 # Usage: scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5)
@@ -32,6 +37,9 @@ HERE=$(dirname "$0")
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 DS=$RUNS/sg_b240
 DSG=$RUNS/sg_bdg$SFX
+DSG2=$RUNS/sg_bdg2$SFX
+ROUNDS=${ROUNDS:-auto}  # DAgger rounds: 1, 2, or auto (a second one when the first one's driver was weak; see 3b)
+ROUND2_BELOW=${ROUND2_BELOW:-80}  # auto's threshold: the first driver's success rate in %, the issue's T=5 target
 mkdir -p "$RUNS"
 . "$HERE/shell_game_common.sh"  # MODEL, PY, finetune() and dagger_round()
 TIMES=$RUNS/budget_times.txt
@@ -54,15 +62,21 @@ lap b1
 TOP=$(printf '%s\n' $TS | sort -n | tail -1)  # the largest T: the lane that gets both cores at the end
 REST=$(for T in $TS; do if [ "$T" != "$TOP" ]; then echo "$T"; fi; done | sort -rn)
 LANE_DONE=$RUNS/.rest_lane_done$SFX  # the other lane has finished this phase
-# threads T: torch threads for T's next stage: both cores for the largest T once the other lane is done, else one
-threads() { if [ "$1" = "$TOP" ] && [ -f "$LANE_DONE" ]; then echo 2; else echo 1; fi; }
-# lanes PHASE FN: FN T for every T, in the two lanes; a lap per T when its FN returns
+# thread_flags T: torch threads for T's next stage. The largest T gets both cores once the other lane is done, from
+# that very step on (train --widen-when), the others one.
+thread_flags() {
+  if [ "$1" != "$TOP" ]; then echo "--threads 1"
+  elif [ -f "$LANE_DONE" ]; then echo "--threads 2"
+  else echo "--threads 1 --widen-when $LANE_DONE --widen-threads 2"; fi
+}
+# lanes PHASE FN [ARG...]: FN ARG... T for every T, in the two lanes; a lap per T when its FN returns
 lanes() {
   local phase=$1 fn=$2
+  shift 2
   if [ -n "$REST" ]; then rm -f "$LANE_DONE"; else touch "$LANE_DONE"; fi  # no second lane: both cores from the start
   # shellcheck disable=SC2086  # REST splits on purpose
-  ( for T in $REST; do "$fn" "$T"; lap "${phase}_t$T"; done; touch "$LANE_DONE" ) &
-  ( "$fn" "$TOP"; lap "${phase}_t$TOP" ) &
+  ( for T in $REST; do "$fn" "$@" "$T"; lap "${phase}_t$T"; done; touch "$LANE_DONE" ) &
+  ( "$fn" "$@" "$TOP"; lap "${phase}_t$TOP" ) &
   wait
   rm -f "$LANE_DONE"
 }
@@ -76,17 +90,17 @@ finished() {
 before_dagger() {
   local T=$1
   finetune "$RUNS/b2a_t$T$SFX" "$B1/final" "$DS" 300 20 9:15:60 10 150 --interval random --mask sample --lr 1e-3 \
-      --warmup 20 --threads "$(threads "$T")"
+      --warmup 20 $(thread_flags "$T")
   finetune "$RUNS/b2ax_t$T$SFX" "$RUNS/b2a_t$T$SFX/final" "$DS" 400 20 9:15:60 10 200 --lr 1e-3 --min-lr-ratio 0.5 \
-      --threads "$(threads "$T")"
+      $(thread_flags "$T")
   finetune "$RUNS/b2ad_t$T$SFX" "$RUNS/b2ax_t$T$SFX/final" "$DS" 250 20 9:15:100000 10 1000 --batch-size 64 --lr 1e-3 \
-      --warmup 5 --min-lr-ratio 1.0 --threads "$(threads "$T")"
-  finetune "$RUNS/b2am_t$T$SFX" "$RUNS/b2ad_t$T$SFX/final" "$DS" 200 4 9:15:20 10 100 --threads "$(threads "$T")"
-  finetune "$RUNS/bw_t$T$SFX" "$RUNS/b2am_t$T$SFX/final" "$DS" 600 2 9:15:5 10 300 --delta 7 --threads "$(threads "$T")"
+      --warmup 5 --min-lr-ratio 1.0 $(thread_flags "$T")
+  finetune "$RUNS/b2am_t$T$SFX" "$RUNS/b2ad_t$T$SFX/final" "$DS" 200 4 9:15:20 10 100 $(thread_flags "$T")
+  finetune "$RUNS/bw_t$T$SFX" "$RUNS/b2am_t$T$SFX/final" "$DS" 600 2 9:15:5 10 300 --delta 7 $(thread_flags "$T")
 }
-after_dagger() {  # T: bdg for one T
-  local T=$1
-  finetune "$RUNS/bdg_t$T$SFX" "$RUNS/bw_t$T$SFX/final" "$DSG" 600 2 9:15:3 10 300 --delta 7 --threads "$(threads "$T")"
+after_dagger() {  # STAGE FROM DATA T: a DAgger stage for one T, 600 steps from FROM's model on DATA
+  local stage=$1 from=$2 data=$3 T=$4
+  finetune "$RUNS/${stage}_t$T$SFX" "$RUNS/${from}_t$T$SFX/final" "$data" 600 2 9:15:3 10 300 --delta 7 $(thread_flags "$T")
 }
 lanes bw before_dagger
 finished bw
@@ -94,13 +108,32 @@ lap bw
 
 dagger_round "$DSG" "$DS" "$RUNS/bw_t5$SFX/final" $((7000 + 500 * SEED)) 120 none 7 "$RUNS/record_bdg$SFX.log"
 lap recorded_dagger
-lanes bdg after_dagger
+lanes bdg after_dagger bdg bw "$DSG"
 finished bdg
 lap trained
 
+FINAL=bdg
+FIRST=$($PY -m streampi.experiments driver-success --dataset "$DSG" --driver "$RUNS/bw_t5$SFX/final" |
+        $PY -c "import json, sys; print(json.load(sys.stdin)['percent'])")
+case $ROUNDS in
+  1) ROUND2=0 ;;
+  2) ROUND2=1 ;;
+  auto) ROUND2=$(awk -v a="$FIRST" -v b="$ROUND2_BELOW" 'BEGIN { print (a < b) ? 1 : 0 }') ;;
+  *) echo "ROUNDS is 1, 2 or auto, not '$ROUNDS'" >&2; exit 2 ;;
+esac
+echo "first round's driver completed $FIRST % of its episodes; ROUNDS=$ROUNDS (below $ROUND2_BELOW %): second round $ROUND2" | tee -a "$TIMES"
+if [ "$ROUND2" = 1 ]; then
+  dagger_round "$DSG2" "$DSG" "$RUNS/bdg_t5$SFX/final" $((7120 + 500 * SEED)) 120 none 7 "$RUNS/record_bdg2$SFX.log"
+  lap recorded_dagger2
+  lanes bdg2 after_dagger bdg2 bdg "$DSG2"
+  finished bdg2
+  lap trained2
+  FINAL=bdg2
+fi
+
 CELLS=""
 for T in $TS; do case $T in 1) CELLS="$CELLS t1" ;; 3) CELLS="$CELLS t3" ;; 5) CELLS="$CELLS t5s t5x1" ;; esac; done
-for stage in bdg bw; do
+for stage in $([ "$FINAL" = bdg2 ] && echo bdg2) bdg bw; do
   # shellcheck disable=SC2086  # the cell list splits on purpose
   STAGE=$stage SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 SKIP_DONE=1 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
 done

@@ -45,3 +45,4 @@ dagger_round() {
       --option swaps="$swaps" --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
       --interval "$interval" --driver "$driver" --driver-frames 5 > "$log" 2>&1 && touch "$out/.done"
 }
+

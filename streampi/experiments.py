@@ -575,6 +575,20 @@ def pick_looking(args) -> dict:
             "ranking": ranking, "chosen": ranking[0]}
 
 
+def driver_success(dataset: str, driver: str) -> dict:
+    """How often the checkpoint ``driver`` completed the DAgger episodes it drove in ``dataset`` (the recorder keeps
+    every driven episode and stores who drove it and whether it succeeded): a DAgger round's strength, measured on
+    its own training seeds."""
+    from streampi.data.lerobot import LeRobotDataset
+
+    driven = [e for e in LeRobotDataset(dataset).episodes if e.get("extra/driver") == driver]
+    if not driven:
+        raise SystemExit(f"driver-success: no episode of {dataset} was driven by {driver}")
+    succeeded = sum(bool(e["extra/success"]) for e in driven)
+    return {"dataset": dataset, "driver": driver, "driven": len(driven), "succeeded": succeeded,
+            "percent": round(100 * succeeded / len(driven), 1)}
+
+
 def _rounded(res: dict) -> dict:
     return {k: _rounded(v) if isinstance(v, dict) else round(v, 5) if isinstance(v, float) else v for k, v in res.items()}
 
@@ -630,7 +644,13 @@ def main(argv: list[str] | None = None) -> int:
                           help="the checkpoint among --candidates whose chunks change most with the images (image-sensitivity)")
     pick.add_argument("--checkpoint", help=argparse.SUPPRESS)  # the probes' one checkpoint: here --candidates
     pick.add_argument("--candidates", nargs="+", required=True)
+    ds = sub.add_parser("driver-success", help="how often a DAgger round's driver completed the episodes it drove")
+    ds.add_argument("--dataset", required=True)
+    ds.add_argument("--driver", required=True, help="the checkpoint path, as the recorder stored it")
     args = ap.parse_args(argv)
+    if args.cmd == "driver-success":
+        print(json.dumps(driver_success(args.dataset, args.driver)))
+        return 0
     if args.cmd in ("image-sensitivity", "open-loop-aim"):
         print(json.dumps(_probe(args), indent=1))
         return 0

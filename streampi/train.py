@@ -64,6 +64,9 @@ class TrainConfig:
     init: str | None = None
     resume: bool = False
     threads: int = 2
+    # a path: once it exists, go on with ``widen_threads`` threads (a run beside this one on the machine has ended)
+    widen_when: str | None = None
+    widen_threads: int = 2
     intra_unit: str = "bidirectional"
     augment: bool = False  # colour jitter + pixel noise on the training images (batches.color_jitter)
     # hide each sample's state tokens with this probability (1 = never show the state): the proprio shortcut
@@ -215,7 +218,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     stop = cfg.stop_at or cfg.steps
     t0 = time.time()
     step = start_step
+    widened = False
     for step in range(start_step, stop):
+        if cfg.widen_when and not widened and os.path.exists(cfg.widen_when):
+            torch.set_num_threads(cfg.widen_threads)
+            widened = True
+            extra["widened_at_step"] = step
         rng = np.random.default_rng([cfg.seed, step])
         idx = sampler.sample(rng, cfg.batch_size)
         batch = builder.build(idx, rng, rows=mine, device=device, augment=cfg.augment, state_dropout=cfg.state_dropout)
@@ -235,7 +243,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
 
         global_loss = float(dist.all_sum((loss.detach().double() * n_valid)) / total)
         if dist.main:
-            rec = {"step": step + 1, "loss": global_loss, "lr": lr_at(step, cfg), "grad_norm": float(grad_norm), "elapsed_s": round(time.time() - t0, 2)}
+            rec = {"step": step + 1, "loss": global_loss, "lr": lr_at(step, cfg), "grad_norm": float(grad_norm), "elapsed_s": round(time.time() - t0, 2),
+                   "threads": torch.get_num_threads()}
             if cfg.val_episodes and ((step + 1) % cfg.val_every == 0 or step + 1 == cfg.steps):
                 rec["val_loss"] = validation_loss(model, builder, ds, val_eps, scfg, cfg.seed, device,
                                                   hide_state=cfg.state_dropout >= 1.0)

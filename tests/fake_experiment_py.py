@@ -3,7 +3,7 @@
 ``-m streampi.cli record|train|eval`` and ``-m streampi.experiments pick-looking`` do no work: each writes the files
 the script looks for next (a finished recorder's summary line, ``final/``, ``last/config.json`` and a
 ``train_log.jsonl`` whose step costs T / threads seconds, ``<out>.json``, a
-pick; ``report`` nothing) and appends one JSON line to $FAKE_LOG: the subcommand, its ``--out`` and its flags. ``-c CODE ARGS`` (the
+pick, a driver's success rate of $FAKE_DRIVER_SUCCESS % (default 100); ``report`` nothing) and appends one JSON line to $FAKE_LOG: the subcommand, its ``--out`` and its flags. ``-c CODE ARGS`` (the
 script's ``json_get``) runs the code for real.
 """
 from __future__ import annotations
@@ -63,8 +63,13 @@ def pick_looking(args: list[str]) -> None:
     print(json.dumps({"chosen": candidates[0], "ranking": candidates}))
 
 
+def driver_success(args: list[str]) -> None:
+    print(json.dumps({"driver": flag(args, "--driver"), "percent": float(os.environ.get("FAKE_DRIVER_SUCCESS", "100"))}))
+
+
 COMMANDS = {("streampi.cli", "record"): record, ("streampi.cli", "train"): train, ("streampi.cli", "eval"): evaluate,
-            ("streampi.experiments", "pick-looking"): pick_looking, ("streampi.experiments", "report"): report}
+            ("streampi.experiments", "pick-looking"): pick_looking, ("streampi.experiments", "report"): report,
+            ("streampi.experiments", "driver-success"): driver_success}
 
 
 def main(argv: list[str]) -> None:
@@ -76,6 +81,8 @@ def main(argv: list[str]) -> None:
         raise SystemExit(f"fake_experiment_py: unexpected command {argv}")
     module, command, args = argv[1], argv[2], argv[3:]
     COMMANDS[module, command](args)
+    if command == "driver-success":  # a query that makes nothing: a rerun that reads it again still runs nothing
+        return
     with open(os.environ["FAKE_LOG"], "a") as log:
         log.write(json.dumps({"command": command, "out": flag(args, "--out"), "args": args}) + "\n")
 

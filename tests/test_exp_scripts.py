@@ -377,10 +377,44 @@ def test_shell_game_budget_lanes_run_the_smaller_T_in_turn_and_give_the_largest_
     assert {arg(e, "--threads") for e in log if e["out"] in rest} == {"1"}
     times = (tmp_path / "runs" / "budget_times.txt").read_text()
     assert all(f"{phase}_t{t} " in times for phase in ("bw", "bdg") for t in (1, 3, 5))
+    top = [e for e in log if e["command"] == "train" and e["out"].endswith("_t5")]
+    marker = str(tmp_path / "runs" / ".rest_lane_done")
+    assert {(arg(e, "--threads"), arg(e, "--widen-when"), arg(e, "--widen-threads")) for e in top} == {("1", marker, "2")}
+    assert all(arg(e, "--widen-when") is None for e in log if e["out"] in rest)
     alone = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(tmp_path / "alone"), "1", "5")
     stages = [e for e in alone if e["command"] == "train" and e["out"].endswith("_t5_s1")]
-    assert len(stages) == 6 and {arg(e, "--threads") for e in stages} == {"2"}
+    assert len(stages) == 6 and {(arg(e, "--threads"), arg(e, "--widen-when")) for e in stages} == {("2", None)}
     assert not list((tmp_path / "alone").glob(".rest_lane_done*"))
+
+
+@pytest.mark.parametrize("rounds,success,second", [("auto", "64.2", True), ("auto", "80.0", False), ("1", "10.0", False),
+                                                   ("2", "100.0", True)])
+def test_shell_game_budget_second_dagger_round_when_the_first_driver_was_weak(tmp_path: Path, rounds: str, success: str,
+                                                                             second: bool) -> None:
+    """ROUNDS=auto: a second DAgger round (bdg2) when the first round's driver completed fewer than 80 % of its
+    episodes; 120 more driven by bdg's T=5 model on a copy of the first round's data, every T from its bdg, and
+    the cells of bdg2 besides bdg's and bw's. ROUNDS=1 never runs it, ROUNDS=2 always."""
+    runs = tmp_path / "runs"
+    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "1", "1", "5", ROUNDS=rounds,
+                        FAKE_DRIVER_SUCCESS=success)
+    assert f"completed {success} % of its episodes; ROUNDS={rounds} (below 80 %): second round {int(second)}" in \
+        (runs / "budget_times.txt").read_text()
+    cells = {f"eval/{s}_s1_none_{c}_i7" for s in ("bdg", "bw") for c in ("t1", "t5s", "t5x1")}
+    if not second:
+        assert not (runs / "sg_bdg2_s1").exists() and not {e for e in outs(log, "train") if e.startswith("bdg2")}
+        assert outs(log, "eval") == cells
+        return
+    dagger2 = [e for e in log if e["command"] == "record"][-1]
+    assert dagger2["out"] == "sg_bdg2_s1" and os.path.relpath(arg(dagger2, "--driver"), runs) == "bdg_t5_s1/final"
+    assert (arg(dagger2, "--episodes"), arg(dagger2, "--seed"), arg(dagger2, "--interval")) == ("480", "7620", "7")
+    for t in (1, 5):
+        entry = by_out(log, f"bdg2_t{t}_s1")
+        assert os.path.relpath(arg(entry, "--init"), runs) == f"bdg_t{t}_s1/final"
+        assert (arg(entry, "--dataset"), arg(entry, "--steps"), arg(entry, "--delta")) == (str(runs / "sg_bdg2_s1"), "600", "7")
+    assert outs(log, "eval") == cells | {f"eval/bdg2_s1_none_{c}_i7" for c in ("t1", "t5s", "t5x1")}
+    assert "trained2" in (runs / "budget_times.txt").read_text()
+    assert run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "1", "1", "5", ROUNDS=rounds,
+                         FAKE_DRIVER_SUCCESS=success) == []
 
 
 def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) -> None:

@@ -111,6 +111,21 @@ def test_stop_at_ends_early_on_the_full_schedule_and_resume_finishes_it(dataset,
         main(_args(dataset, tmp_path / "c", 2, "--stop-at", "3"))
 
 
+def test_widen_when_takes_more_threads_from_the_step_its_file_appears(dataset, tmp_path):
+    marker = tmp_path / "other_lane_done"
+    before = torch.get_num_threads()
+    try:
+        widen = ("--widen-when", str(marker), "--widen-threads", "2")
+        main(_args(dataset, tmp_path / "a", 5, *widen, "--stop-at", "3"))  # no marker yet: one thread
+        marker.touch()
+        main(_args(dataset, tmp_path / "a", 5, *widen, "--resume"))  # the resumed call finds it at its first step
+    finally:
+        torch.set_num_threads(before)
+    log = [json.loads(l) for l in (tmp_path / "a/train_log.jsonl").read_text().splitlines()]
+    assert [(r["step"], r["threads"]) for r in log] == [(1, 1), (2, 1), (3, 1), (4, 2), (5, 2)]
+    assert json.loads((tmp_path / "a/final/config.json").read_text())["extra"]["train"]["widened_at_step"] == 3
+
+
 def test_ddp_two_processes_equal_one(dataset, tmp_path):
     main(_args(dataset, tmp_path / "single", 3))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
