@@ -80,6 +80,13 @@ def test_record_train_eval_round_trip(tmp_path):
                     driver=DriverSpec(str(ckpt), 3, "sliding"))
     assert driven["episodes"] == 4 and driven["driver"] == str(ckpt) and torch.get_num_threads() == 2
     assert [e["extra/seed"] for e in LeRobotDataset(ds_dir).episodes] == [0, 1, 10, 11] and check_format(ds_dir) == []
+    from streampi.experiments import driver_success  # what decides the budget recipe's second DAgger round
+
+    rate = driver_success(str(ds_dir), str(ckpt))
+    completed = sum(bool(e["extra/success"]) for e in LeRobotDataset(ds_dir).episodes[2:])
+    assert (rate["driven"], rate["succeeded"], rate["percent"]) == (2, completed, 50.0 * completed)
+    with pytest.raises(SystemExit, match="no episode"):
+        driver_success(str(ds_dir), str(tmp_path / "another_model"))
 
     prefix = tmp_path / "eval" / "sg_ns0.5"  # a dot in the prefix: the files still get the whole name
     rc = eval_main(["--checkpoint", str(ckpt), "--task", "shell_game", "--episodes", "2", "--frames", "3", "--interval", "3",

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from fake_experiment_py import flag
+from fake_experiment_py import flag, many
 
 REPO = Path(__file__).resolve().parents[1]
 FAKE = Path(__file__).with_name("fake_experiment_py.py")
@@ -463,3 +463,20 @@ def test_budget_step_cost_bench_times_every_T_and_thread_count(tmp_path: Path) -
     assert {(arg(e, "--delta"), arg(e, "--mask"), arg(e, "--batch-size")) for e in logged} == {("7", "none", "32")}
     assert {(arg(e, "--seed"), arg(e, "--focus"), arg(e, "--time-alpha"), arg(e, "--steps")) for e in logged} == {
         ("0", "9:15:5", "2", "70")}
+
+
+def test_pick_checkpoint_runs_every_candidate_on_the_selection_seeds_once(tmp_path: Path) -> None:
+    """exp_shell_game_pick_checkpoint.sh OUT 100 CK...: each candidate on seeds 300000.. at T=5, named by its run
+    directory, then one report of them all; a rerun evaluates nothing again."""
+    out = tmp_path / "runs" / "sel"
+    candidates = [str(tmp_path / d / "final") for d in ("w7dg_t5", "bdg_t5", "bdg_t5_s1")]
+    log = run_with_fake(tmp_path, "exp_shell_game_pick_checkpoint.sh", str(out), "100", *candidates)
+    evals = [e for e in log if e["command"] == "eval"]
+    assert [e["out"] for e in evals] == ["sel/w7dg_t5", "sel/bdg_t5", "sel/bdg_t5_s1"]
+    assert [arg(e, "--checkpoint") for e in evals] == candidates
+    assert {(arg(e, "--seed"), arg(e, "--frames"), arg(e, "--interval"), arg(e, "--episodes")) for e in evals} == \
+        {("300000", "5", "7", "100")}
+    (report,) = [e for e in log if e["command"] == "report"]
+    assert many(report["args"], "--eval") == [str(out / n) + ".json" for n in ("w7dg_t5", "bdg_t5", "bdg_t5_s1")]
+    again = run_with_fake(tmp_path, "exp_shell_game_pick_checkpoint.sh", str(out), "100", *candidates)
+    assert [e["command"] for e in again] == ["report"]
