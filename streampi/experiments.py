@@ -251,6 +251,23 @@ def kept_results(path: Path, given: set[tuple[str, int, int]], logs: set[str], h
     return [c for c, _ in kept], [r for _, r in kept], [t for t in old["training"] if t["log"] not in logs]
 
 
+def chain_offsets(configs: dict[Path, dict]) -> dict[Path, int]:
+    """Steps trained before each run's first step, through the runs given: a run initialized from another given
+    run's final checkpoint starts where that one ended (its offset plus its steps), any other run at 0."""
+    by_final = {str(p.parent / "final"): p for p in configs}
+    offsets: dict[Path, int] = {}
+
+    def offset(p: Path, seen: frozenset = frozenset()) -> int:
+        if p not in offsets:
+            parent = by_final.get(str(configs[p].get("init")))
+            offsets[p] = 0 if parent is None or parent in seen else offset(parent, seen | {p}) + int(configs[parent].get("steps", 0))
+        return offsets[p]
+
+    for p in configs:
+        offset(p)
+    return offsets
+
+
 def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR,
            keep: Path | None = None) -> Path:
     """One results page from eval JSONs and training logs; ``keep``: a committed results file whose cells
@@ -324,20 +341,34 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     for t in kept_train:  # their loss curves are gone with their logs; the held-out points are in the entry
         if t["val_loss"]:
             ax.plot(*zip(*t["val_loss"]), "o--", label=f"{Path(t['log']).parent.name} (T={t['config'].get('frames', '?')}) held-out")
+    configs = {p: json.loads((p.parent / "final" / "config.json").read_text())["extra"]["train"]
+               if (p.parent / "final").exists() else {} for p in train_logs}
+    by_t = len(train_logs) > 12  # a chain of stages per T and seed: one colour per T over the chain's steps
+    offsets = chain_offsets(configs) if by_t else {p: 0 for p in train_logs}
+    frames = sorted({str(c.get("frames", "?")) for c in configs.values()})
     for p in train_logs:
         recs = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
-        cfg = json.loads((p.parent / "final" / "config.json").read_text())["extra"]["train"] if (p.parent / "final").exists() else {}
+        cfg = configs[p]
         label = f"{p.parent.name} (T={cfg.get('frames', '?')})"
-        ax.plot([r["step"] for r in recs], [r["loss"] for r in recs], alpha=0.5, label=f"{label} train")
         val = [r for r in recs if "val_loss" in r]
-        if val:
-            ax.plot([r["step"] for r in val], [r["val_loss"] for r in val], "o-", label=f"{label} held-out")
+        steps = [offsets[p] + r["step"] for r in recs]
+        if by_t:
+            colour = plt.cm.tab10(frames.index(str(cfg.get("frames", "?"))) % 10)
+            first = f"T={cfg.get('frames', '?')}" not in ax.get_legend_handles_labels()[1]
+            ax.plot(steps, [r["loss"] for r in recs], color=colour, alpha=0.35, lw=0.8,
+                    label=f"T={cfg.get('frames', '?')}" if first else None)
+            if val:
+                ax.plot([offsets[p] + r["step"] for r in val], [r["val_loss"] for r in val], "o", color=colour, ms=3)
+        else:
+            ax.plot(steps, [r["loss"] for r in recs], alpha=0.5, label=f"{label} train")
+            if val:
+                ax.plot([r["step"] for r in val], [r["val_loss"] for r in val], "o-", label=f"{label} held-out")
         train.append({"log": str(p), "config": cfg, "final_loss": recs[-1]["loss"] if recs else None,
                       "val_loss": [(r["step"], r["val_loss"]) for r in val], "train_wall_s": cfg.get("train_wall_s")})
-    ax.set_xlabel("step")
+    ax.set_xlabel("step, counted from the first stage of each chain (dots: held-out)" if by_t else "step")
     ax.set_ylabel("flow-matching loss")
     ax.set_yscale("log")
-    n_lines = len(ax.get_lines())
+    n_lines = len(ax.get_legend_handles_labels()[1])
     if n_lines:
         ax.legend(fontsize=7, ncol=max(1, n_lines // 12), loc="upper left", bbox_to_anchor=(1.01, 1.0))
     with warnings.catch_warnings():  # a long legend beside the losses defeats tight_layout; bbox_inches makes room

@@ -163,3 +163,20 @@ def test_report_label_names_a_training_sampling_other_than_the_cells(tmp_path):
                       "w7dg_t5: train T=5, 600 steps → eval T=5 sliding δ~U{3..7}"]
     training = (tmp_path / "results/sampling.md").read_text().split("## Training")[1]
     assert '"interval": "fixed", "delta": 1, "mask": "none"' in training  # the stage's own line says it too
+
+
+def test_chain_offsets_start_each_stage_where_its_init_ended():
+    """The loss plot of a many-stage recipe: a stage starts at the steps of the stages before it, through --init."""
+    from pathlib import Path
+
+    from streampi.experiments import chain_offsets
+
+    logs = {Path(f"runs/{n}/train_log.jsonl"): cfg for n, cfg in {
+        "b1_t1": {"steps": 600, "init": None},
+        "b2a_t5": {"steps": 300, "init": "runs/b1_t1/final"},
+        "bw_t5": {"steps": 600, "init": "runs/b2a_t5/final"},
+        "bdg_t5": {"steps": 600, "init": "runs/bw_t5/final"},
+        "other_t5": {"steps": 100, "init": "/elsewhere/final"},  # its init is no run given: it starts at 0
+    }.items()}
+    assert {p.parent.name: o for p, o in chain_offsets(logs).items()} == \
+        {"b1_t1": 0, "b2a_t5": 600, "bw_t5": 900, "bdg_t5": 1500, "other_t5": 0}
