@@ -166,8 +166,46 @@ def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: f
     return None
 
 
+def _run_key(path: str) -> tuple[str, str]:
+    """(run directory, run) of a checkpoint or training log path: /work/runs20/bw_t5/final -> ("runs20", "bw_t5")."""
+    p = Path(path)
+    run = p.parent if p.name in ("final", "last", "train_log.jsonl") else p
+    return run.parent.name, run.name
+
+
+def training_entries(results_dir: Path) -> dict[tuple[str, str], dict]:
+    """Every results page's training entries by (run directory, run): a chain's stages can sit on several pages
+    (the shell game's runs 3, 4 and 5)."""
+    out: dict[tuple[str, str], dict] = {}
+    for path in sorted(results_dir.glob("*.json")):
+        page = json.loads(path.read_text())
+        if isinstance(page, dict) and isinstance(page.get("training"), list):
+            out.update({_run_key(t["log"]): t for t in page["training"] if "log" in t and "config" in t})
+    return out
+
+
+def stages_behind(checkpoint: str, by_key: dict[tuple[str, str], dict]) -> tuple[dict[tuple[str, str], float], bool]:
+    """The training stages that made ``checkpoint``: its own run and, through each one's --init, every run before it
+    that a page has a training entry for, with their wall times in seconds (the last call's, for a resumed run);
+    and whether that chain is whole (it reached a run trained from scratch, not one no page has a log of)."""
+    out: dict[tuple[str, str], float] = {}
+    key: tuple[str, str] | None = _run_key(checkpoint)
+    while key in by_key and key not in out:
+        entry = by_key[key]
+        out[key] = float(entry.get("train_wall_s") or 0.0)
+        init = entry["config"].get("init")
+        key = _run_key(init) if init else None
+    return out, key is None
+
+
+def _checkpoint_of(cell: dict) -> str | None:
+    found = re.search(r"--checkpoint (\S+)", cell.get("command") or "")
+    return found.group(1) if found else None
+
+
 def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict:
     out = []
+    entries = training_entries(results_dir)
     for row in rows:
         path = results_dir / f"{row.results}.json"
         entry: dict = {"task": row.task, "results": path.name, "setup": row.setup, "by_T": {}}
@@ -176,12 +214,22 @@ def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict
             out.append(entry)
             continue
         cells = json.loads(path.read_text())["cells"]
+        per_seed: dict[int, dict] = {}  # training seed index -> the stages behind its cells, each once
+        whole: dict[int, bool] = {}  # ... and whether every one of their chains reached its first stage
         for frames, runs in row.runs.items():
             found = [find_cell(cells, run, frames, row.delta, row.noise, row.trained) for run in runs]
             entry["by_T"][str(frames)] = [None if c is None else {"run": run, "successes": c["successes"], "episodes": c["episodes"],
                                                                   "wilson95": c["wilson95"], "seeds": c["seeds"],
                                                                   **({"outcomes": c["outcomes"]} if "outcomes" in c else {})}
                                           for run, c in zip(runs, found)]
+            for i, c in enumerate(found):
+                if c is not None and _checkpoint_of(c):
+                    stages, complete = stages_behind(_checkpoint_of(c), entries)
+                    per_seed.setdefault(i, {}).update(stages)
+                    whole[i] = whole.get(i, True) and complete
+        seeds = range(max(len(r) for r in row.runs.values()))
+        entry["stages"] = [sorted(["/".join(k), round(v, 1)] for k, v in per_seed.get(i, {}).items()) for i in seeds]
+        entry["stages_whole"] = [whole.get(i, False) for i in seeds]
         out.append(entry)
     return {"rows": out}
 
@@ -228,19 +276,29 @@ def _p_text(p: float) -> str:
 
 
 def markdown(table: dict) -> str:
-    header = ["task", "T=1 (single frame)", "T=3", "T=5", "T=5 − T=1 (mean, percentage points)", "episodes", "setup"]
+    header = ["task", "T=1 (single frame)", "T=3", "T=5", "T=5 − T=1 (mean, percentage points)", "episodes",
+              "training (min)", "setup"]
     lines = []
     for e in table["rows"]:
         link = f"[{e['task']}]({e['results'].replace('.json', '.md')})"
         if "not_run" in e:
-            lines.append([e["task"], e["not_run"], "", "", "", "", e["setup"]])
+            lines.append([e["task"], e["not_run"], "", "", "", "", "", e["setup"]])
             continue
         texts, means = zip(*(_rate(e["by_T"].get(str(t), [])) for t in (1, 3, 5)))
         gap = f"{100 * (means[2] - means[0]):+.0f} pp" if means[0] is not None and means[2] is not None else "–"
         gap += _paired_text(e["by_T"])
         eps = {c["episodes"] for cs in e["by_T"].values() for c in cs if c}
-        lines.append([link, *texts, gap, "/".join(str(n) for n in sorted(eps)) or "–", e["setup"]])
+        minutes = " / ".join(("" if whole else "≥") + f"{sum(w for _, w in st) / 60:.0f}" if st else "–"
+                             for st, whole in zip(e.get("stages", []), e.get("stages_whole", [])))
+        lines.append([link, *texts, gap, "/".join(str(n) for n in sorted(eps)) or "–", minutes or "–", e["setup"]])
     return format_table(header, lines)
+
+
+def total_training_minutes(table: dict) -> float:
+    """Every stage behind the table's cells, each counted once over all rows and seeds (rows that build on
+    another row's models share its stages), in minutes."""
+    stages = {run: wall for e in table["rows"] for seed in e.get("stages", []) for run, wall in seed}
+    return sum(stages.values()) / 60
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -255,8 +313,16 @@ def main(argv: list[str] | None = None) -> int:
              "Where the task's page has per-episode outcomes, the gap adds the paired count per training seed: episodes "
              "T=5 succeeded in and T=1 failed, and the reverse (the rest agree), with the two-sided sign test's p on those. "
              "Made by `python -m streampi.main_table` from the per-task results linked in the first column, which give "
-             "the commands, wall times and the ablations. All of it ran on a 2-core CPU machine (no GPU).\n\n")
-    (args.results_dir / "main_table.md").write_text(intro + md + "\n")
+             "the commands, wall times and the ablations. All of it ran on a 2-core CPU machine (no GPU).\n\n"
+             "The training column sums, per training seed, the wall times of the stages behind the row's cells: each "
+             "stage the cells' checkpoints came from and, through its --init, every stage before it that a results "
+             "page has a training log of, each counted once (≥: the chain reaches a stage no page has a log of, so it is "
+             "longer). It leaves out the recordings, the candidates a screen "
+             "trained and dropped, and, for a resumed stage, its calls before the last; stages that ran side by "
+             "side on the two cores add up as if one after the other.\n\n")
+    outro = (f"\nEvery stage behind the table, each counted once over all rows and seeds: "
+             f"{total_training_minutes(table) / 60:.1f} h of training.\n")
+    (args.results_dir / "main_table.md").write_text(intro + md + "\n" + outro)
     (args.results_dir / "main_table.json").write_text(json.dumps(table, indent=1) + "\n")
     print(md)
     return 0

@@ -437,6 +437,13 @@ def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) 
     assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"} and len(evals) == 2 * 8 + 3
     assert logs == {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train"} and len(logs) == 2 * 19
     assert {p for p in evals | logs if p.startswith("../other/")} and arg(entry, "--notes-file") == str(runs / "notes_budget.md")
+    # and its second DAgger round (session 30)
+    made += run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(other), "1", "1", "3", "5", ROUNDS="2")
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_budget.sh", str(runs), "0", str(other), "1")
+    evals, logs = report_inputs(entry, runs)
+    assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"} and len(evals) == 3 * 8 - 4 + 3
+    assert logs == {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train"} and len(logs) == 2 * 19 + 3
+    assert {p for p in evals if "bdg2_s1" in p} and {p for p in logs if "bdg2_t5_s1" in p}
 
 
 def test_shell_game_budget_recipe_stops_when_a_stage_of_some_T_failed(tmp_path: Path) -> None:

@@ -1,7 +1,7 @@
 """The cross-task main table: which cell of a task's results it takes, and how it reads a missing task."""
 import json
 
-from streampi.main_table import Row, build, find_cell, markdown
+from streampi.main_table import Row, build, find_cell, markdown, total_training_minutes
 
 
 def _cell(label, k, n=100, seed=100000):
@@ -57,8 +57,32 @@ def test_table_rows_gap_and_missing_task(tmp_path):
     assert [c["successes"] for c in a7["by_T"]["5"]] == [95, 45] and a7["by_T"]["1"] == [None]
     assert b["not_run"] == "not run: too hard"
     md = markdown(table)
-    assert "| [task a](task_a.md) | 30 / 20 % | – | 50 / 40 % | +20 pp | 100 | front camera |" in md
+    assert "| [task a](task_a.md) | 30 / 20 % | – | 50 / 40 % | +20 pp | 100 | – / – | front camera |" in md
     assert "| task b | not run: too hard |" in md
+
+
+def test_training_minutes_follow_each_cells_checkpoint_back_through_init_across_pages(tmp_path):
+    """A row's training per seed: the stages behind its cells' checkpoints, each once (the single-frame stage both
+    T start from), followed through --init onto another page; ≥ where a chain reaches a stage no page logged."""
+    def stage(run, minutes, init=None):
+        return {"log": f"/work/runs9/{run}/train_log.jsonl", "config": {"init": init and f"/work/runs9/{init}/final"},
+                "train_wall_s": 60.0 * minutes}
+
+    def cell(run, t, k):
+        label = f"{run}: train T={t}, 600 steps → eval T={t} {'tumbling' if t == 1 else 'sliding'} δ=5"
+        return {**_cell(label, k), "command": f"streampi eval --checkpoint /work/runs9/{run}/final --frames {t}"}
+
+    (tmp_path / "early.json").write_text(json.dumps({"cells": [], "training": [stage("a_t1", 10)]}))
+    (tmp_path / "task.json").write_text(json.dumps({
+        "cells": [cell("b_t1", 1, 30), cell("b_t5", 5, 60), cell("c_t5", 5, 50)],
+        "training": [stage("b_t1", 5, "a_t1"), stage("b_t5", 20, "a_t1"), stage("c_t5", 7, "lost_t5")]}))
+    table = build(tmp_path, (Row("whole", "task", {1: ("b_t1",), 5: ("b_t5",)}), Row("broken", "task", {5: ("c_t5",)})))
+    whole, broken = table["rows"]
+    assert whole["stages"] == [[["runs9/a_t1", 600.0], ["runs9/b_t1", 300.0], ["runs9/b_t5", 1200.0]]]
+    assert whole["stages_whole"] == [True] and broken["stages_whole"] == [False]
+    md = markdown(table)
+    assert "| 100 | 35 |" in md and "| 100 | ≥7 |" in md
+    assert total_training_minutes(table) == 42
 
 
 def test_paired_counts_the_discordant_episodes_of_cells_on_the_same_seeds(tmp_path):
