@@ -46,10 +46,17 @@ ROWS = (
         "training seeds 0 / 1 / 2: seeds 0 and 2 each ran the whole chain from scratch (scripts/exp_shell_game_chain.sh), "
         "seed 1 only its last two stages, from seed 0's run-4 models", delta=7, trained=""),
     Row("shell game, the budget recipe", "shell_game_budget",
-        {t: (f"bdg_t{t}", f"bdg_t{t}_s1", f"bdg_t{t}_s2") for t in (1, 3, 5)},
-        "scripts/exp_shell_game_budget.sh: from nothing in one command, its own 240 noisy demonstrations and one DAgger "
-        "round, run 3's stages cut short, 3 200 steps per T; δ=7; training seeds 0 / 1 / 2. Seeds 1 and 2 on two lanes "
-        "(session 29): 63 / 62 min end to end, 56 / 54 of them training; seed 0, every T in parallel: 71.5 and 65",
+        {t: (f"bdg_t{t}", f"bdg2_t{t}_s1", f"bdg_t{t}_s2") for t in (1, 3, 5)},
+        "scripts/exp_shell_game_budget.sh (ROUNDS=auto): from nothing in one command, its own 240 noisy demonstrations, "
+        "run 3's stages cut short, one DAgger round and a second where the first one's driver completed under 80 % of "
+        "its episodes (seed 1: 64 %; seeds 0 / 2: 87 / 82 %), 3 200 steps per T (seed 1 3 800); δ=7; training seeds "
+        "0 / 1 / 2. On two lanes one round takes 62-63 min end to end, 54-56 of them training, the second round 11 more",
+        delta=7, trained=""),
+    Row("shell game, the budget recipe, two DAgger rounds", "shell_game_budget",
+        {t: (f"bdg2_t{t}", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2") for t in (1, 3, 5)},
+        "the row above with the second DAgger round on every seed (ROUNDS=2): T=5 against one round 7:0 / 14:7 / 7:3 "
+        "(pooled p=0.005), but on the selection seeds 300000-300099 99 / 78 / 94 % against 98 / 78 / 92 % (pooled "
+        "20:17); 72-74 min end to end",
         delta=7, trained=""),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
