@@ -46,15 +46,16 @@ ROWS = (
         "training seeds 0 / 1 / 2: seeds 0 and 2 each ran the whole chain from scratch (scripts/exp_shell_game_chain.sh), "
         "seed 1 only its last two stages, from seed 0's run-4 models", delta=7, trained=""),
     Row("shell game, the budget recipe", "shell_game_budget",
-        {t: (f"bdg_t{t}", f"bdg2_t{t}_s1", f"bdg_t{t}_s2") for t in (1, 3, 5)},
+        {t: (f"bdg_t{t}", f"bdg2_t{t}_s1", f"bdg_t{t}_s2", f"bdg_t{t}_s3") for t in (1, 3, 5)},
         "scripts/exp_shell_game_budget.sh (ROUNDS=auto): from nothing in one command, its own 240 noisy demonstrations, "
         "run 3's stages cut short, one DAgger round and a second where the first one's driver completed under 80 % of "
-        "its episodes (seed 1: 64 %; seeds 0 / 2: 87 / 82 %), 3 200 steps per T (seed 1 3 800); δ=7; training seeds "
-        "0 / 1 / 2. On two lanes one round takes 62-63 min end to end, 54-56 of them training, the second round 11 more",
+        "its episodes (seed 1: 64 %; seeds 0 / 2 / 3: 87 / 82 / 82 %), 3 200 steps per T (seed 1 3 800); δ=7; training "
+        "seeds 0 / 1 / 2 / 3. Seed 3 (session 30, the final script): 48.4 min from nothing to its models, 43.1 of them "
+        "training; seeds 0-2 (sessions 28-29) 62-72 min, the second round 11 more",
         delta=7, trained=""),
     Row("shell game, the budget recipe, two DAgger rounds", "shell_game_budget",
         {t: (f"bdg2_t{t}", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2") for t in (1, 3, 5)},
-        "the row above with the second DAgger round on every seed (ROUNDS=2): T=5 against one round 7:0 / 14:7 / 7:3 "
+        "the row above with the second DAgger round on seeds 0-2 (ROUNDS=2): T=5 against one round 7:0 / 14:7 / 7:3 "
         "(pooled p=0.005), but on the selection seeds 300000-300099 99 / 78 / 94 % against 98 / 78 / 92 % (pooled "
         "20:17); 72-74 min end to end",
         delta=7, trained=""),
@@ -315,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     table = build(args.results_dir)
     md = markdown(table)
     intro = ("# Main table\n\nSuccess rate per task, single-frame baseline (T=1) vs StreamPI (T=3, T=5), trained on the same "
-             "data for the same steps; each cell gives training seed 0 / seed 1 (/ seed 2 where the setup names it) on the same "
+             "data for the same steps; each cell gives training seed 0 / seed 1 (/ seed 2 / 3 where the setup names them) on the same "
              "evaluation seeds (100000..). "
              "Where the task's page has per-episode outcomes, the gap adds the paired count per training seed: episodes "
              "T=5 succeeded in and T=1 failed, and the reverse (the rest agree), with the two-sided sign test's p on those. "
