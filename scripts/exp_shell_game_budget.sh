@@ -16,7 +16,8 @@
 #  3b) bdg2, a second round (session 30), when bw's T=5 model completed fewer than ROUND2_BELOW % (80) of the
 #     episodes it drove in the first one (ROUNDS=auto; ROUNDS=1 never, ROUNDS=2 always). Training seed 1's bw
 #     completed 64 % and its bdg T=5 scored 72 %, below the target; seeds 0 and 2: 87 and 82 %, bdg 93 and 87 %.
-#     120 more episodes driven by bdg's T=5 model (seeds 7120 + 500 * seed ..), added to the first round's 360; 600 steps from bdg for every T;
+#     120 more episodes driven by bdg's T=5 model (seeds 7120 + 500 * seed ..), added to the first round's 360;
+#     600 steps from bdg for every T;
 #  4) the cells: 100 episodes (seeds 100000..), no shuffle, the policy every 7 frames: T=1, T=3, T=5 sliding, T=5 run
 #     at T=1, for the final stage (bdg2 when it ran, else bdg) and, for the learning curve, bdg and bw.
 # Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in two
@@ -27,7 +28,8 @@
 # two cores made T=5 3x slower still.
 # Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
 # (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
-# Usage: scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5)
+# Usage: [ROUNDS=auto|1|2] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
+#   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5)
 set -euo pipefail
 RUNS=${1:-/work/runs20}
 SEED=${2:-0}
@@ -121,7 +123,8 @@ case $ROUNDS in
   auto) ROUND2=$(awk -v a="$FIRST" -v b="$ROUND2_BELOW" 'BEGIN { print (a < b) ? 1 : 0 }') ;;
   *) echo "ROUNDS is 1, 2 or auto, not '$ROUNDS'" >&2; exit 2 ;;
 esac
-echo "first round's driver completed $FIRST % of its episodes; ROUNDS=$ROUNDS (below $ROUND2_BELOW %): second round $ROUND2" | tee -a "$TIMES"
+echo "first round's driver completed $FIRST % of its episodes; ROUNDS=$ROUNDS, threshold $ROUND2_BELOW %: second round $ROUND2" |
+    tee -a "$TIMES"
 if [ "$ROUND2" = 1 ]; then
   dagger_round "$DSG2" "$DSG" "$RUNS/bdg_t5$SFX/final" $((7120 + 500 * SEED)) 120 none 7 "$RUNS/record_bdg2$SFX.log"
   lap recorded_dagger2

@@ -397,7 +397,7 @@ def test_shell_game_budget_second_dagger_round_when_the_first_driver_was_weak(tm
     runs = tmp_path / "runs"
     log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "1", "1", "5", ROUNDS=rounds,
                         FAKE_DRIVER_SUCCESS=success)
-    assert f"completed {success} % of its episodes; ROUNDS={rounds} (below 80 %): second round {int(second)}" in \
+    assert f"completed {success} % of its episodes; ROUNDS={rounds}, threshold 80 %: second round {int(second)}" in \
         (runs / "budget_times.txt").read_text()
     cells = {f"eval/{s}_s1_none_{c}_i7" for s in ("bdg", "bw") for c in ("t1", "t5s", "t5x1")}
     if not second:
