@@ -39,7 +39,6 @@ HERE=$(dirname "$0")
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 DS=$RUNS/sg_b240
 DSG=$RUNS/sg_bdg$SFX
-DSG2=$RUNS/sg_bdg2$SFX
 ROUNDS=${ROUNDS:-auto}  # DAgger rounds: 1, 2, or auto (a second one when the first one's driver was weak; see 3b)
 ROUND2_BELOW=${ROUND2_BELOW:-80}  # auto's threshold: the first driver's success rate in %, the issue's T=5 target
 mkdir -p "$RUNS"
@@ -104,15 +103,23 @@ after_dagger() {  # STAGE FROM DATA T: a DAgger stage for one T, 600 steps from 
   local stage=$1 from=$2 data=$3 T=$4
   finetune "$RUNS/${stage}_t$T$SFX" "$RUNS/${from}_t$T$SFX/final" "$data" 600 2 9:15:3 10 300 --delta 7 $(thread_flags "$T")
 }
+# dagger_phase STAGE FROM FROM_DATA FIRST_SEED LAP_SFX: one DAgger round, 120 episodes driven by FROM's T=5 model
+# (seeds FIRST_SEED..) added to a copy of FROM_DATA as sg_STAGE, then STAGE for every T from FROM; laps
+# recorded_dagger<LAP_SFX> and trained<LAP_SFX>
+dagger_phase() {
+  local stage=$1 from=$2 from_data=$3 first=$4 n=$5
+  dagger_round "$RUNS/sg_$stage$SFX" "$from_data" "$RUNS/${from}_t5$SFX/final" "$first" 120 none 7 \
+      "$RUNS/record_$stage$SFX.log"
+  lap "recorded_dagger$n"
+  lanes "$stage" after_dagger "$stage" "$from" "$RUNS/sg_$stage$SFX"
+  finished "$stage"
+  lap "trained$n"
+}
 lanes bw before_dagger
 finished bw
 lap bw
 
-dagger_round "$DSG" "$DS" "$RUNS/bw_t5$SFX/final" $((7000 + 500 * SEED)) 120 none 7 "$RUNS/record_bdg$SFX.log"
-lap recorded_dagger
-lanes bdg after_dagger bdg bw "$DSG"
-finished bdg
-lap trained
+dagger_phase bdg bw "$DS" $((7000 + 500 * SEED)) ""
 
 FINAL=bdg
 FIRST=$($PY -m streampi.experiments driver-success --dataset "$DSG" --driver "$RUNS/bw_t5$SFX/final" |
@@ -126,11 +133,7 @@ esac
 echo "first round's driver completed $FIRST % of its episodes; ROUNDS=$ROUNDS, threshold $ROUND2_BELOW %: second round $ROUND2" |
     tee -a "$TIMES"
 if [ "$ROUND2" = 1 ]; then
-  dagger_round "$DSG2" "$DSG" "$RUNS/bdg_t5$SFX/final" $((7120 + 500 * SEED)) 120 none 7 "$RUNS/record_bdg2$SFX.log"
-  lap recorded_dagger2
-  lanes bdg2 after_dagger bdg2 bdg "$DSG2"
-  finished bdg2
-  lap trained2
+  dagger_phase bdg2 bdg "$DSG" $((7120 + 500 * SEED)) 2
   FINAL=bdg2
 fi
 

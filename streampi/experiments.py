@@ -346,6 +346,7 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
     by_t = len(train_logs) > 12  # a chain of stages per T and seed: one colour per T over the chain's steps
     offsets = chain_offsets(configs) if by_t else {p: 0 for p in train_logs}
     frames = sorted({str(c.get("frames", "?")) for c in configs.values()})
+    labelled: set[str] = set()  # the T whose colour has a legend entry already
     for p in train_logs:
         recs = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
         cfg = configs[p]
@@ -353,10 +354,11 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
         val = [r for r in recs if "val_loss" in r]
         steps = [offsets[p] + r["step"] for r in recs]
         if by_t:
-            colour = plt.cm.tab10(frames.index(str(cfg.get("frames", "?"))) % 10)
-            first = f"T={cfg.get('frames', '?')}" not in ax.get_legend_handles_labels()[1]
+            t = str(cfg.get("frames", "?"))
+            colour = plt.cm.tab10(frames.index(t) % 10)
             ax.plot(steps, [r["loss"] for r in recs], color=colour, alpha=0.35, lw=0.8,
-                    label=f"T={cfg.get('frames', '?')}" if first else None)
+                    label=None if t in labelled else f"T={t}")
+            labelled.add(t)
             if val:
                 ax.plot([offsets[p] + r["step"] for r in val], [r["val_loss"] for r in val], "o", color=colour, ms=3)
         else:

@@ -231,8 +231,9 @@ def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict
                                                                   **({"outcomes": c["outcomes"]} if "outcomes" in c else {})}
                                           for run, c in zip(runs, found)]
             for i, c in enumerate(found):
-                if c is not None and _checkpoint_of(c):
-                    stages, complete = stages_behind(_checkpoint_of(c), entries)
+                checkpoint = _checkpoint_of(c) if c is not None else None
+                if checkpoint:
+                    stages, complete = stages_behind(checkpoint, entries)
                     per_seed.setdefault(i, {}).update(stages)
                     whole[i] = whole.get(i, True) and complete
         seeds = range(max(len(r) for r in row.runs.values()))
