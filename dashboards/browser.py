@@ -29,6 +29,11 @@ CHROMIUM_ARGS = (
     "--no-first-run",
 )
 
+# s; how long a page call (a click, a screenshot) may take. Beside the sim, the policy and the executor on a 2-core
+# CPU, the software-WebGL page answers a click in 5-7 s (session 31), two to three times slower when the host is
+# loaded: a 20 s click timeout failed there now and then.
+PAGE_TIMEOUT = 60.0
+
 
 def chromium_path() -> str:
     for p in (os.environ.get("STREAMPI_CHROMIUM"), shutil.which("chromium"), "/usr/bin/chromium",
@@ -40,7 +45,7 @@ def chromium_path() -> str:
 
 
 @contextmanager
-def open_page(url: str, width: int = 1600, height: int = 1000, timeout: float = 60.0) -> Iterator:
+def open_page(url: str, width: int = 1600, height: int = 1000, timeout: float = PAGE_TIMEOUT) -> Iterator:
     """A Playwright page on the dashboard, once the page has its first server state."""
     from playwright.sync_api import sync_playwright
 
@@ -89,7 +94,8 @@ def camera_images(page) -> dict[str, np.ndarray]:
         }""",
         list(CAMERAS),
     )
-    shot = cv2.imdecode(np.frombuffer(page.screenshot(timeout=60e3), np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    png = page.screenshot(timeout=PAGE_TIMEOUT * 1e3)
+    shot = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
     out = {}
     for cam, (x, y, w, h) in boxes.items():
         x0, y0 = max(0, int(round(x))), max(0, int(round(y)))
@@ -124,8 +130,8 @@ def node_row(page, node: str) -> tuple[bool, int] | None:
     return alive, restarts
 
 
-def press(page, label: str) -> None:
-    page.get_by_role("button", name=label, exact=True).click(timeout=20e3)
+def press(page, label: str, timeout: float = PAGE_TIMEOUT) -> None:
+    page.get_by_role("button", name=label, exact=True).click(timeout=timeout * 1e3)
 
 
 def hide_notifications(page) -> None:

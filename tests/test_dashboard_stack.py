@@ -119,12 +119,13 @@ def test_page_estop_latches_the_executor(stack):
 
     B.wait_for(lambda: executor_estop() is False, 30, what="executor running")
     B.press(page, "E-STOP")
-    B.wait_for(lambda: executor_estop() is True, 20, what="executor status estop=True")
-    B.wait_for(lambda: B.estop_state(page) == "latched", 20, what="latched banner")
+    # the page sends the press from its busy main thread: the page's timeout, not the executor's
+    B.wait_for(lambda: executor_estop() is True, B.PAGE_TIMEOUT, what="executor status estop=True")
+    B.wait_for(lambda: B.estop_state(page) == "latched", B.PAGE_TIMEOUT, what="latched banner")
     time.sleep(1.5)  # chunks keep coming; the latch holds
     assert executor_estop() is True
     B.press(page, "Release e-stop")
-    B.wait_for(lambda: executor_estop() is False, 20, what="executor released")
+    B.wait_for(lambda: executor_estop() is False, B.PAGE_TIMEOUT, what="executor released")
 
 
 def test_dashboard_survives_policy_restart(stack):
@@ -139,7 +140,7 @@ def test_dashboard_survives_policy_restart(stack):
                period=0.5, what="policy restarted and shown up again with one more restart")
     assert stack.node("dashboard")["pid"] == dash_pid  # the dashboard itself was not restarted
     # the page counts restarts from liveliness tokens; the supervisor from its own bookkeeping
-    assert B.wait_for(lambda: B.node_row(page, "policy")[1] == stack.node("policy")["restarts"], 20,
+    assert B.wait_for(lambda: B.node_row(page, "policy")[1] == stack.node("policy")["restarts"], B.PAGE_TIMEOUT,
                       what="page restarts == supervisor restarts")
     # the restarted policy fills a fresh cache and the page follows it
     assert B.wait_for(lambda: _page_matches_recent_status(page, stack.probe), 60, period=0.1,
