@@ -52,7 +52,7 @@ POOL=${POOL:-4}
 STEPS_P=${STEPS_P:-1500}
 THREADS_A=${THREADS_A:-2}  # torch threads for stage A and A2 (1 beside other runs: two threads thrash on a busy CPU)
 mkdir -p "$RUNS/eval"
-. "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant, front camera), PY
+. "$(dirname "$0")/shell_game_common.sh"  # MODEL (the 0.75 M-parameter tiny variant, front camera), PY, json_get
 DS=$RUNS/${TAG}_ds$SFX
 KP=""  # KEYPOINTS=1: the vision tower's keypoint readout (vision__keypoints); runs <prefix>ka_t1, <prefix>kb_*, cells k_*
 if [ "${KEYPOINTS:-0}" = 1 ]; then MODEL="$MODEL,vision__keypoints=true" KP=k; fi
@@ -86,8 +86,6 @@ if [ -n "${SCREEN_A:-}" ]; then
 fi
 CK=${KP:+k_}${SA:+${SA}_}${FA:+f_}${SX:+${SX}_}  # cell names: k_, sa<p>_, f_, x_ or x12_ (then s<p>_ below)
 KP=$KP$SA$FA$SX  # every run name below carries the stage-A markers
-# json_get FILE KEY...: one field of a JSON file (nested keys in turn)
-json_get() { $PY -c "import functools, json, sys; print(functools.reduce(lambda d, k: d[k], sys.argv[2:], json.load(open(sys.argv[1]))))" "$@"; }
 BASE="--preset tiny --dataset $DS --val-episodes 10 --seed $SEED --overrides $MODEL --no-progress --batch-size 32 --augment"
 
 # the log's last line is the recorder's summary: a dataset without it did not finish (rerun: it resumes)

@@ -42,7 +42,7 @@ DSG=$RUNS/sg_bdg$SFX
 ROUNDS=${ROUNDS:-auto}  # DAgger rounds: 1, 2, or auto (a second one when the first one's driver was weak; see 3b)
 ROUND2_BELOW=${ROUND2_BELOW:-80}  # auto's threshold: the first driver's success rate in %, the T=5 target
 mkdir -p "$RUNS"
-. "$HERE/shell_game_common.sh"  # MODEL, PY, finetune() and dagger_round()
+. "$HERE/shell_game_common.sh"  # MODEL, PY, json_get, finetune() and dagger_round()
 TIMES=$RUNS/budget_times.txt
 T0=$(date +%s)
 lap() { echo "$1 $(( $(date +%s) - T0 )) s" | tee -a "$TIMES"; }  # seconds since this call started
@@ -122,8 +122,7 @@ lap bw
 dagger_phase bdg bw "$DS" $((7000 + 500 * SEED)) ""
 
 FINAL=bdg
-FIRST=$($PY -m streampi.experiments driver-success --dataset "$DSG" --driver "$RUNS/bw_t5$SFX/final" |
-        $PY -c "import json, sys; print(json.load(sys.stdin)['percent'])")
+FIRST=$($PY -m streampi.experiments driver-success --dataset "$DSG" --driver "$RUNS/bw_t5$SFX/final" | json_get - percent)
 case $ROUNDS in
   1) ROUND2=0 ;;
   2) ROUND2=1 ;;

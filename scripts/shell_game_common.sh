@@ -1,9 +1,15 @@
-# Shared by the shell-game experiment scripts (source it; it defines variables and one function).
+# Shared by the shell-game experiment scripts and exp_main_table.sh (source it; it defines variables and functions).
 # MODEL: the 0.75 M-parameter tiny variant of every run since run 3: front camera only, patch 8 pooled 4x4
 # to 9 tokens per view, 56 prompt slots.
 MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
 PY=${PY:-.venv/bin/python}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
+
+# json_get FILE KEY...: one field of a JSON file (nested keys in turn); FILE - reads standard input
+json_get() {
+  $PY -c "import functools, json, sys; f = sys.stdin if sys.argv[1] == '-' else open(sys.argv[1]); \
+print(functools.reduce(lambda d, k: d[k], sys.argv[2:], json.load(f)))" "$@"
+}
 
 # finetune OUT INIT DATASET STEPS TIME_ALPHA FOCUS VAL_EPISODES VAL_EVERY [extra train flags...]:
 # one fine-tuning stage for one T ($T, training seed $SEED) with the settings every run-4/5 stage shares;
@@ -40,7 +46,7 @@ dagger_round() {
   [ -f "$out/.done" ] && return 0
   [ -f "$driver/model.safetensors" ] || { echo "the DAgger round $out needs the T=5 model $driver" >&2; exit 1; }
   [ -d "$out" ] || { cp -r "$from" "$out"; rm -f "$out/.done"; }
-  local total=$(( $($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['total_episodes'])" "$from/meta/info.json") + added ))
+  local total=$(( $(json_get "$from/meta/info.json" total_episodes) + added ))
   $PY -m streampi.cli record --task shell_game --episodes "$total" --out "$out" --workers 2 --seed "$seed" --resume \
       --option swaps="$swaps" --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
       --interval "$interval" --driver "$driver" --driver-frames 5 > "$log" 2>&1 && touch "$out/.done"
