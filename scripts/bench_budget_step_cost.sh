@@ -5,7 +5,7 @@
 # cores. Usage: scripts/bench_budget_step_cost.sh RUN_DIR SEED   (session 29: /work/runs21 1)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-. scripts/shell_game_common.sh  # PY and finetune()
+. scripts/shell_game_common.sh  # PY, finetune() and the bw stage's BW_ALPHA, BW_FOCUS, BW_DELTA
 RUNS=${1:?usage: $0 RUN_DIR SEED}
 SEED=${2:-0}
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
@@ -13,8 +13,8 @@ OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 for T in 5 3 1; do
   for threads in 1 2; do  # the recipe's bw stage (exp_shell_game_budget.sh) cut to 70 steps, validated never
-    finetune "$OUT/t${T}_th$threads" "$RUNS/b1_t1$SFX/final" "$RUNS/sg_b240" 70 2 9:15:5 10 1000 --delta 7 \
-        --threads "$threads" --seed 0
+    finetune "$OUT/t${T}_th$threads" "$RUNS/b1_t1$SFX/final" "$RUNS/sg_b240" 70 $BW_ALPHA $BW_FOCUS 10 1000 \
+        --delta $BW_DELTA --threads "$threads" --seed 0
   done
 done
 # shellcheck disable=SC2016  # python code, not shell

@@ -97,7 +97,8 @@ before_dagger() {
   finetune "$RUNS/b2ad_t$T$SFX" "$RUNS/b2ax_t$T$SFX/final" "$DS" 250 20 9:15:100000 10 1000 --batch-size 64 --lr 1e-3 \
       --warmup 5 --min-lr-ratio 1.0 $(thread_flags "$T")
   finetune "$RUNS/b2am_t$T$SFX" "$RUNS/b2ad_t$T$SFX/final" "$DS" 200 4 9:15:20 10 100 $(thread_flags "$T")
-  finetune "$RUNS/bw_t$T$SFX" "$RUNS/b2am_t$T$SFX/final" "$DS" 600 2 9:15:5 10 300 --delta 7 $(thread_flags "$T")
+  finetune "$RUNS/bw_t$T$SFX" "$RUNS/b2am_t$T$SFX/final" "$DS" 600 $BW_ALPHA $BW_FOCUS 10 300 --delta $BW_DELTA \
+      $(thread_flags "$T")
 }
 after_dagger() {  # STAGE FROM DATA T: a DAgger stage for one T, 600 steps from FROM's model on DATA
   local stage=$1 from=$2 data=$3 T=$4
@@ -140,6 +141,6 @@ CELLS=""
 for T in $TS; do case $T in 1) CELLS="$CELLS t1" ;; 3) CELLS="$CELLS t3" ;; 5) CELLS="$CELLS t5s t5x1" ;; esac; done
 for stage in $([ "$FINAL" = bdg2 ] && echo bdg2) bdg bw; do
   # shellcheck disable=SC2086  # the cell list splits on purpose
-  STAGE=$stage SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 SKIP_DONE=1 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
+  STAGE=$stage SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
 done
 lap evaluated

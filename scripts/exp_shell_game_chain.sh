@@ -36,5 +36,5 @@ CELLS=""
 for T in $TS; do case $T in 1) CELLS="$CELLS t1" ;; 3) CELLS="$CELLS t3" ;; 5) CELLS="$CELLS t5s t5x1" ;; esac; done
 stamp start eval
 # shellcheck disable=SC2086  # the cell list splits on purpose
-STAGE=w7dg SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 SKIP_DONE=1 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
+STAGE=w7dg SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
 stamp done eval

@@ -11,6 +11,12 @@ json_get() {
 print(functools.reduce(lambda d, k: d[k], sys.argv[2:], json.load(f)))" "$@"
 }
 
+# The budget recipe's bw stage (exp_shell_game_budget.sh), also timed alone by bench_budget_step_cost.sh: flow-time
+# Beta alpha, focus (frames 9-14 5x) and the fixed gap between history frames
+BW_ALPHA=2
+BW_FOCUS=9:15:5
+BW_DELTA=7
+
 # finetune OUT INIT DATASET STEPS TIME_ALPHA FOCUS VAL_EPISODES VAL_EVERY [extra train flags...]:
 # one fine-tuning stage for one T ($T, training seed $SEED) with the settings every run-4/5 stage shares;
 # skipped when OUT already holds a final checkpoint. Extra flags override the defaults (argparse keeps the last

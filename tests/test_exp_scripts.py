@@ -311,6 +311,22 @@ def test_shell_game_swap_round_starts_from_run_5_and_adds_driven_swap_episodes(t
         assert os.path.relpath(arg(motor, "--init"), runs) == f"r6/sw1d_t{t}_s2/final" and arg(motor, "--where") is None
 
 
+def test_shell_game_eval_keeps_a_finished_cell_unless_told_to_rerun_it(tmp_path: Path) -> None:
+    """exp_shell_game_eval.sh: a cell whose result JSON exists is not evaluated again (the committed results of a
+    run must not be overwritten by a rerun of the script); SKIP_DONE=0 evaluates it anew."""
+    runs = tmp_path / "runs"
+    cells = ("100", "2", "t1", "t5s")
+    env = dict(STAGE="bdg", SWAPS="none", INTERVAL="7", SUFFIX="_i7")
+    first = run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs), *cells, **env)
+    assert outs(first, "eval") == {"eval/bdg_none_t1_i7", "eval/bdg_none_t5s_i7"}
+    (runs / "eval" / "bdg_none_t1_i7.json").unlink()  # one cell lost: only it runs again
+    assert outs(run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs), *cells, **env), "eval") == \
+        {"eval/bdg_none_t1_i7"}
+    assert run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs), *cells, **env) == []
+    again = run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs), *cells, SKIP_DONE="0", **env)
+    assert outs(again, "eval") == {"eval/bdg_none_t1_i7", "eval/bdg_none_t5s_i7"}
+
+
 def test_shell_game_run6_report_collects_before_and_after_the_swap_round(tmp_path: Path) -> None:
     """report_shell_game_run6.sh RUN5 RUN6 2: the run-5 models' 0-1 swap cells (before), sw1's and sw1m's (after), and
     the swap stages' training logs."""
