@@ -46,12 +46,13 @@ ROWS = (
         "training seeds 0 / 1 / 2: seeds 0 and 2 each ran the whole chain from scratch (scripts/exp_shell_game_chain.sh), "
         "seed 1 only its last two stages, from seed 0's run-4 models", delta=7, trained=""),
     Row("shell game, the budget recipe", "shell_game_budget",
-        {t: (f"bdg_t{t}", f"bdg2_t{t}_s1", f"bdg_t{t}_s2", f"bdg_t{t}_s3") for t in (1, 3, 5)},
+        {t: (f"bdg_t{t}", f"bdg2_t{t}_s1", f"bdg_t{t}_s2", f"bdg_t{t}_s3", f"bdg_t{t}_s4") for t in (1, 3, 5)},
         "scripts/exp_shell_game_budget.sh (ROUNDS=auto): from nothing in one command, its own 240 noisy demonstrations, "
         "run 3's stages cut short, one DAgger round and a second where the first one's driver completed under 80 % of "
-        "its episodes (seed 1: 64 %; seeds 0 / 2 / 3: 87 / 82 / 82 %), 3 200 steps per T (seed 1 3 800); δ=7; training "
-        "seeds 0 / 1 / 2 / 3. Seed 3 (session 30, the final script): 48.4 min from nothing to its models, 43.1 of them "
-        "training; seeds 0-2 (sessions 28-29) 62-72 min, the second round 11 more",
+        "its episodes (seed 1: 64 %; seeds 0 / 2 / 3 / 4: 87 / 82 / 82 / 91 %), 3 200 steps per T (seed 1 3 800); δ=7; "
+        "training seeds 0-4. Seeds 3 and 4 (sessions 30-31, the final script): 48.4 and 62.9 min from nothing to their "
+        "models, 43.1 and 55.1 of them training (seed 4 on a slower host); seeds 0-2 (sessions 28-29) 62-72 min, the "
+        "second round 11 more",
         delta=7, trained=""),
     Row("shell game, the budget recipe, two DAgger rounds", "shell_game_budget",
         {t: (f"bdg2_t{t}", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2") for t in (1, 3, 5)},
