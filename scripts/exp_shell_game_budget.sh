@@ -29,7 +29,7 @@
 # Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
 # (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
 # Usage: [ROUNDS=auto|1|2] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
-#   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5)
+#   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5; 31: /work/runs24 4 1 3 5)
 set -euo pipefail
 RUNS=${1:-/work/runs20}
 SEED=${2:-0}
