@@ -45,18 +45,24 @@ def chromium_path() -> str:
 
 
 @contextmanager
-def open_page(url: str, width: int = 1600, height: int = 1000, timeout: float = PAGE_TIMEOUT) -> Iterator:
-    """A Playwright page on the dashboard, once the page has its first server state."""
+def open_page(url: str, width: int = 1600, height: int = 1000, timeout: float = PAGE_TIMEOUT,
+              scale: float = 1.0) -> Iterator:
+    """A Playwright page on the dashboard, once the page has its first server state.
+
+    ``scale`` < 1 renders the page at fewer device pixels per CSS pixel (same layout): the software-WebGL scene then
+    costs about scale² as much per frame, which keeps the page responsive beside a running stack on two cores."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium_path(), args=list(CHROMIUM_ARGS), headless=True,
                                     timeout=timeout * 1e3)
         try:
-            page = browser.new_page(viewport={"width": width, "height": height})
+            page = browser.new_page(viewport={"width": width, "height": height}, device_scale_factor=scale)
             page.set_default_timeout(timeout * 1e3)
             page.goto(url, timeout=timeout * 1e3)
-            page.wait_for_selector("#streampi-estop", timeout=timeout * 1e3)
+            # polled on a timer, not on animation frames: a page busy drawing its scene may go seconds between frames
+            page.wait_for_function("() => document.getElementById('streampi-estop') !== null", polling=500,
+                                   timeout=timeout * 1e3)
             yield page
         finally:
             browser.close()
@@ -96,8 +102,10 @@ def camera_images(page) -> dict[str, np.ndarray]:
     )
     png = page.screenshot(timeout=PAGE_TIMEOUT * 1e3)
     shot = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    k = shot.shape[1] / page.viewport_size["width"]  # device pixels per CSS pixel (open_page's scale)
     out = {}
-    for cam, (x, y, w, h) in boxes.items():
+    for cam, box in boxes.items():
+        x, y, w, h = (v * k for v in box)
         x0, y0 = max(0, int(round(x))), max(0, int(round(y)))
         crop = shot[y0 : int(round(y + h)), x0 : int(round(x + w))]
         if crop.shape[0] >= 2 and crop.shape[1] >= 2:  # on screen
