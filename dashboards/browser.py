@@ -50,7 +50,7 @@ def open_page(url: str, width: int = 1600, height: int = 1000, timeout: float = 
     """A Playwright page on the dashboard, once the page has its first server state.
 
     ``scale`` < 1 renders the page at fewer device pixels per CSS pixel (same layout): the software-WebGL scene then
-    costs about scale² as much per frame, which keeps the page responsive beside a running stack on two cores."""
+    costs about scale² as much to raster per frame, CPU that a running stack on two cores needs."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:

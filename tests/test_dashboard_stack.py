@@ -72,7 +72,7 @@ env = {{ OMP_NUM_THREADS = "1" }}
         nodes = ("sim", "policy", "executor", "dashboard")
         assert wait_for(lambda: all(probe.alive.get(n) for n in nodes), 120), f"stack did not come up\n{s.logs()}"
         assert wait_for(lambda: probe.count("chunk") >= 2, 60), f"no chunks\n{s.logs()}"
-        # half the device pixels: a quarter of the software-WebGL work, the page keeps up beside the stack
+        # half the device pixels: a quarter of the software-WebGL raster beside the stack (camera crops stay 96 px)
         with B.open_page(f"http://127.0.0.1:{hport}", 1280, 900, timeout=90, scale=0.5) as page:
             s.page, s.probe = page, probe
             yield s
