@@ -318,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     table = build(args.results_dir)
     md = markdown(table)
     intro = ("# Main table\n\nSuccess rate per task, single-frame baseline (T=1) vs StreamPI (T=3, T=5), trained on the same "
-             "data for the same steps; each cell gives training seed 0 / seed 1 (/ seed 2 / 3 where the setup names them) on the same "
+             "data for the same steps; each cell gives training seed 0 / seed 1 (/ seed 2 / 3 / 4 where the setup names them) on the same "
              "evaluation seeds (100000..). "
              "Where the task's page has per-episode outcomes, the gap adds the paired count per training seed: episodes "
              "T=5 succeeded in and T=1 failed, and the reverse (the rest agree), with the two-sided sign test's p on those. "
