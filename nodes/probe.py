@@ -135,10 +135,13 @@ class Probe:
 
 
 class LaunchedStack:
-    """``streampi launch`` of a TOML text in a subprocess, with its log dir under ``workdir``."""
+    """``streampi launch`` of a TOML text in a subprocess, with its log dir under ``workdir``.
+
+    ``nice`` > 0 runs the supervisor and so every node it starts at that lower CPU priority, for tests that share
+    the CPU with something that stands for another machine (the dashboard test's browser)."""
 
     def __init__(self, toml_text: str, workdir: str | os.PathLike, port: int | None = None,
-                 extra_args: list[str] | None = None, name: str = "stack") -> None:
+                 extra_args: list[str] | None = None, name: str = "stack", nice: int = 0) -> None:
         self.workdir = Path(workdir)
         self.port = port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
@@ -147,6 +150,8 @@ class LaunchedStack:
         self.toml.write_text(toml_text)
         cmd = [sys.executable, "-m", "streampi", "launch", str(self.toml), "--log-dir", str(self.log_dir),
                "--router-listen", self.endpoint, "--no-table", *(extra_args or [])]
+        if nice:
+            cmd = ["nice", "-n", str(nice), *cmd]  # exec's the supervisor: self.proc.pid stays its pid
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH", "")]))
         self.out = open(self.workdir / f"{name}_supervisor.out", "wb")

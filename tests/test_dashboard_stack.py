@@ -64,7 +64,9 @@ name = "dashboard"
 args = ["--port", "{hport}"]
 env = {{ OMP_NUM_THREADS = "1" }}
 """
-    s = LaunchedStack(toml, work)
+    # The browser stands for the user's machine. Sharing two cores with the stack's busy main threads it got a
+    # fifth of a core: page calls took 4-20 s here, over 60 s on a slower CI host. Below the browser they take ~2 s.
+    s = LaunchedStack(toml, work, nice=19)
     probe = Probe(ROBOT, s.endpoint)
     for key in ("cache_status", "executor_status", "chunk"):
         probe.watch(key)
@@ -86,7 +88,7 @@ def test_real_cameras_are_not_blank(stack):
         imgs = B.camera_images(stack.page)
         return len(imgs) == 3 and all(min(a.shape[:2]) >= 64 and a.std() > 5 for a in imgs.values())
 
-    assert B.wait_for(ok, 60, period=0.5, what="three non-blank sim cameras")
+    assert B.wait_for(ok, 90, period=0.5, what="three non-blank sim cameras")
 
 
 def _page_matches_recent_status(page, probe, window: float = 3.0) -> int | None:
