@@ -13,13 +13,13 @@
 #     bw   600 steps with the history frames 7 apart, frames 9-14 5x, Beta(2, 1) (run 4's dt2 at run 5's spacing);
 #  3) bdg: one DAgger round, 120 episodes driven by bw's T=5 model every 7 frames (seeds 7000 + 500 * seed ..),
 #     labelled by the expert and added to the 240; 600 steps from bw for every T (run 5's w7dg);
-#  3b) bdg2, a second round (session 30), when bw's T=5 model completed fewer than ROUND2_BELOW % (80) of the
-#     episodes it drove in the first one (ROUNDS=auto; ROUNDS=1 never, ROUNDS=2 always). Training seed 1's bw
-#     completed 64 % and its bdg T=5 scored 72 %, below the target; seeds 0 and 2: 87 and 82 %, bdg 93 and 87 %.
-#     120 more episodes driven by bdg's T=5 model (seeds 7120 + 500 * seed ..), added to the first round's 360;
-#     600 steps from bdg for every T;
+#  3b) bdg2, bdg3, ..: another round (session 30; session 32 the third) while the last round's driver completed fewer
+#     than ROUND2_BELOW % (80) of the episodes it drove, up to MAX_ROUNDS (3) rounds in all (ROUNDS=auto; ROUNDS=N
+#     runs exactly N). Training seed 1's bw completed 64 % and its bdg T=5 scored 72 %, below the target; seeds 0 and
+#     2: 87 and 82 %, bdg 93 and 87 %. Round k: 120 more episodes driven by the last round's T=5 model (seeds
+#     7000 + 120 * (k - 1) + 500 * seed ..), added to a copy of the last round's data; 600 steps from it for every T;
 #  4) the cells: 100 episodes (seeds 100000..), no shuffle, the policy every 7 frames: T=1, T=3, T=5 sliding, T=5 run
-#     at T=1, for the final stage (bdg2 when it ran, else bdg) and, for the learning curve, bdg and bw.
+#     at T=1, for the final stage (the last round's) and, for the learning curve, every round before it and bw.
 # Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in two
 # lanes, one per core (lanes()): the largest T alone, the other T one after another, largest first, one torch thread
 # each; once the second lane has finished, the largest T takes both cores (two threads), from the next step of the
@@ -28,7 +28,7 @@
 # two cores made T=5 3x slower still.
 # Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
 # (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
-# Usage: [ROUNDS=auto|1|2] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
+# Usage: [ROUNDS=auto|N] [MAX_ROUNDS=3] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
 #   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5; 31: /work/runs24 4 1 3 5)
 set -euo pipefail
 RUNS=${1:-/work/runs20}
@@ -38,9 +38,9 @@ TS=${*:-1 3 5}
 HERE=$(dirname "$0")
 SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 DS=$RUNS/sg_b240
-DSG=$RUNS/sg_bdg$SFX
-ROUNDS=${ROUNDS:-auto}  # DAgger rounds: 1, 2, or auto (a second one when the first one's driver was weak; see 3b)
-ROUND2_BELOW=${ROUND2_BELOW:-80}  # auto's threshold: the first driver's success rate in %, the issue's T=5 target
+ROUNDS=${ROUNDS:-auto}  # DAgger rounds: a number, or auto (another one while the last one's driver was weak; see 3b)
+ROUND2_BELOW=${ROUND2_BELOW:-80}  # auto's threshold: the last driver's success rate in %, the issue's T=5 target
+MAX_ROUNDS=${MAX_ROUNDS:-3}  # auto's most rounds
 mkdir -p "$RUNS"
 . "$HERE/shell_game_common.sh"  # MODEL, PY, json_get, finetune() and dagger_round()
 TIMES=$RUNS/budget_times.txt
@@ -122,24 +122,26 @@ lap bw
 
 dagger_phase bdg bw "$DS" $((7000 + 500 * SEED)) ""
 
-FINAL=bdg
-FIRST=$($PY -m streampi.experiments driver-success --dataset "$DSG" --driver "$RUNS/bw_t5$SFX/final" | json_get - percent)
-case $ROUNDS in
-  1) ROUND2=0 ;;
-  2) ROUND2=1 ;;
-  auto) ROUND2=$(awk -v a="$FIRST" -v b="$ROUND2_BELOW" 'BEGIN { print (a < b) ? 1 : 0 }') ;;
-  *) echo "ROUNDS is 1, 2 or auto, not '$ROUNDS'" >&2; exit 2 ;;
-esac
-echo "first round's driver completed $FIRST % of its episodes; ROUNDS=$ROUNDS, threshold $ROUND2_BELOW %: second round $ROUND2" |
-    tee -a "$TIMES"
-if [ "$ROUND2" = 1 ]; then
-  dagger_phase bdg2 bdg "$DSG" $((7120 + 500 * SEED)) 2
-  FINAL=bdg2
-fi
+FINAL=bdg DRIVER=bw STAGES=bdg
+for (( k = 2; ; k++ )); do
+  LAST=$($PY -m streampi.experiments driver-success --dataset "$RUNS/sg_$FINAL$SFX" --driver "$RUNS/${DRIVER}_t5$SFX/final" |
+         json_get - percent)
+  case $ROUNDS in
+    auto) MORE=$(awk -v a="$LAST" -v b="$ROUND2_BELOW" -v k="$k" -v m="$MAX_ROUNDS" 'BEGIN { print (a < b && k <= m) ? 1 : 0 }') ;;
+    *[!0-9]* | "") echo "ROUNDS is a number or auto, not '$ROUNDS'" >&2; exit 2 ;;
+    *) MORE=$(( k <= ROUNDS )) ;;
+  esac
+  echo "round $((k - 1))'s driver completed $LAST % of its episodes; ROUNDS=$ROUNDS, threshold $ROUND2_BELOW %," \
+       "at most $MAX_ROUNDS: round $k $MORE" | tee -a "$TIMES"
+  [ "$MORE" = 1 ] || break
+  STAGE=bdg$k  # its data: sg_bdg$k
+  dagger_phase "$STAGE" "$FINAL" "$RUNS/sg_$FINAL$SFX" $((7000 + 120 * (k - 1) + 500 * SEED)) "$k"
+  DRIVER=$FINAL FINAL=$STAGE STAGES="$STAGE $STAGES"
+done
 
 CELLS=""
 for T in $TS; do case $T in 1) CELLS="$CELLS t1" ;; 3) CELLS="$CELLS t3" ;; 5) CELLS="$CELLS t5s t5x1" ;; esac; done
-for stage in $([ "$FINAL" = bdg2 ] && echo bdg2) bdg bw; do
+for stage in $STAGES bw; do  # the last round first
   # shellcheck disable=SC2086  # the cell list splits on purpose
   STAGE=$stage SWAPS=none INTERVAL=7 SEED_SFX=$SFX SUFFIX=_i7 "$HERE/exp_shell_game_eval.sh" "$RUNS" 100 2 $CELLS
 done

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Collects scripts/exp_shell_game_budget.sh's run into docs/results/shell_game_budget.{md,json,png}: the cells of bdg2
-# (the second DAgger round, where it ran), bdg (the first) and bw (before the DAgger rounds), with bdg's T=5 model also run at T=3, tumbling and with the
+# Collects scripts/exp_shell_game_budget.sh's run into docs/results/shell_game_budget.{md,json,png}: the cells of bdg3
+# and bdg2 (the third and second DAgger rounds, where they ran), bdg (the first) and bw (before the DAgger rounds), with bdg's T=5 model also run at T=3, tumbling and with the
 # interval jittered when those cells were evaluated (exp_shell_game_eval.sh t5x3 t5t t5j), and every stage's
 # training log (their wall times), for every (run_dir, seed) pair given; the text above the table is the first run
 # directory's notes_budget.md (the script's budget_times.txt holds the whole run's laps).
@@ -17,13 +17,13 @@ while [ $# -gt 0 ]; do
   RUNS=$1 SEED=$2
   shift 2
   SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
-  for stage in bdg2 bdg bw; do
+  for stage in bdg3 bdg2 bdg bw; do
     for c in t1 t3 t5s t5x1 t5x3 t5t t5j; do
       f="$RUNS/eval/${stage}${SFX}_none_${c}_i7.json"
       if [ -f "$f" ]; then EVALS="$EVALS $f"; fi
     done
   done
-  LOGS="$LOGS $(stage_logs "$RUNS" "$SFX" b1 b2a b2ax b2ad b2am bw bdg bdg2)"
+  LOGS="$LOGS $(stage_logs "$RUNS" "$SFX" b1 b2a b2ax b2ad b2am bw bdg bdg2 bdg3)"
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name shell_game_budget --eval $EVALS --train-log $LOGS \

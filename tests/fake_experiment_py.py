@@ -3,7 +3,8 @@
 ``-m streampi.cli record|train|eval`` and ``-m streampi.experiments pick-looking`` do no work: each writes the files
 the script looks for next (a finished recorder's summary line, ``final/``, ``last/config.json`` and a
 ``train_log.jsonl`` whose step costs T / threads seconds, ``<out>.json``, a
-pick, a driver's success rate of $FAKE_DRIVER_SUCCESS % (default 100); ``report`` nothing) and appends one JSON line to $FAKE_LOG: the subcommand, its ``--out`` and its flags. ``-c CODE ARGS`` (the
+pick, a driver's success rate of $FAKE_DRIVER_SUCCESS % (default 100; ``bw=64.2,bdg=71.7`` gives each driver stage its
+own); ``report`` nothing) and appends one JSON line to $FAKE_LOG: the subcommand, its ``--out`` and its flags. ``-c CODE ARGS`` (the
 script's ``json_get``) runs the code for real.
 """
 from __future__ import annotations
@@ -64,7 +65,12 @@ def pick_looking(args: list[str]) -> None:
 
 
 def driver_success(args: list[str]) -> None:
-    print(json.dumps({"driver": flag(args, "--driver"), "percent": float(os.environ.get("FAKE_DRIVER_SUCCESS", "100"))}))
+    driver = flag(args, "--driver")
+    given = os.environ.get("FAKE_DRIVER_SUCCESS", "100")
+    if "=" in given:  # per driver stage: runs/bdg_t5_s1/final is stage bdg
+        stage = Path(driver).parent.name.split("_t")[0]
+        given = dict(kv.split("=") for kv in given.split(",")).get(stage, "100")
+    print(json.dumps({"driver": driver, "percent": float(given)}))
 
 
 COMMANDS = {("streampi.cli", "record"): record, ("streampi.cli", "train"): train, ("streampi.cli", "eval"): evaluate,

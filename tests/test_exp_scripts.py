@@ -409,12 +409,15 @@ def test_shell_game_budget_second_dagger_round_when_the_first_driver_was_weak(tm
                                                                              second: bool) -> None:
     """ROUNDS=auto: a second DAgger round (bdg2) when the first round's driver completed fewer than 80 % of its
     episodes; 120 more driven by bdg's T=5 model on a copy of the first round's data, every T from its bdg, and
-    the cells of bdg2 besides bdg's and bw's. ROUNDS=1 never runs it, ROUNDS=2 always."""
+    the cells of bdg2 besides bdg's and bw's. ROUNDS=1 never runs it, ROUNDS=2 always (and no third)."""
     runs = tmp_path / "runs"
+    success = success if rounds != "auto" or not second else f"bw={success}"  # auto: bdg's own driver is fine
     log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "1", "1", "5", ROUNDS=rounds,
                         FAKE_DRIVER_SUCCESS=success)
-    assert f"completed {success} % of its episodes; ROUNDS={rounds}, threshold 80 %: second round {int(second)}" in \
-        (runs / "budget_times.txt").read_text()
+    times = (runs / "budget_times.txt").read_text()
+    first = success.removeprefix("bw=")
+    assert f"round 1's driver completed {first} % of its episodes; ROUNDS={rounds}, threshold 80 %, at most 3: " \
+           f"round 2 {int(second)}" in times
     cells = {f"eval/{s}_s1_none_{c}_i7" for s in ("bdg", "bw") for c in ("t1", "t5s", "t5x1")}
     if not second:
         assert not (runs / "sg_bdg2_s1").exists() and not {e for e in outs(log, "train") if e.startswith("bdg2")}
@@ -428,9 +431,35 @@ def test_shell_game_budget_second_dagger_round_when_the_first_driver_was_weak(tm
         assert os.path.relpath(arg(entry, "--init"), runs) == f"bdg_t{t}_s1/final"
         assert (arg(entry, "--dataset"), arg(entry, "--steps"), arg(entry, "--delta")) == (str(runs / "sg_bdg2_s1"), "600", "7")
     assert outs(log, "eval") == cells | {f"eval/bdg2_s1_none_{c}_i7" for c in ("t1", "t5s", "t5x1")}
-    assert "trained2" in (runs / "budget_times.txt").read_text()
+    assert "trained2" in times and "round 3 0" in times and not (runs / "sg_bdg3_s1").exists()
     assert run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "1", "1", "5", ROUNDS=rounds,
                          FAKE_DRIVER_SUCCESS=success) == []
+
+
+@pytest.mark.parametrize("success,rounds", [("bw=64.2,bdg=71.7", 3), ("bw=64.2,bdg=71.7,bdg2=10", 3),
+                                            ("bw=64.2,bdg=90", 2)])
+def test_shell_game_budget_auto_runs_another_round_while_the_last_driver_was_weak(tmp_path: Path, success: str,
+                                                                                 rounds: int) -> None:
+    """ROUNDS=auto (session 32): round k + 1 while round k's driver completed under 80 %, at most MAX_ROUNDS (3).
+    Training seed 1's second driver completed 71.7 %: a third round, driven by bdg2's T=5 model on a copy of bdg2's
+    data, seeds 7240 + 500 * seed; the cells of every round and bw."""
+    runs = tmp_path / "runs"
+    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "1", "1", "5", FAKE_DRIVER_SUCCESS=success)
+    stages = ["bdg", "bdg2", "bdg3"][:rounds]
+    daggers = [e for e in log if e["command"] == "record"][1:]
+    assert [e["out"] for e in daggers] == [f"sg_{s}_s1" for s in stages]
+    assert [os.path.relpath(arg(e, "--driver"), runs) for e in daggers] == [f"{s}_t5_s1/final" for s in ["bw"] + stages[:-1]]
+    assert [(arg(e, "--episodes"), arg(e, "--seed")) for e in daggers] == [(str(240 + 120 * k), str(7500 + 120 * (k - 1)))
+                                                                        for k in range(1, rounds + 1)]
+    for t in (1, 5):
+        for before, stage in zip(["bw"] + stages, stages):
+            entry = by_out(log, f"{stage}_t{t}_s1")
+            assert os.path.relpath(arg(entry, "--init"), runs) == f"{before}_t{t}_s1/final"
+            assert arg(entry, "--dataset") == str(runs / f"sg_{stage}_s1")
+    assert outs(log, "eval") == {f"eval/{s}_s1_none_{c}_i7" for s in stages + ["bw"] for c in ("t1", "t5s", "t5x1")}
+    times = (runs / "budget_times.txt").read_text()
+    assert f"round {rounds + 1} 0" in times and f"trained{rounds}" in times
+    assert not (runs / f"sg_bdg{rounds + 1}_s1").exists()
 
 
 def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) -> None:
