@@ -13,11 +13,13 @@
 #     bw   600 steps with the history frames 7 apart, frames 9-14 5x, Beta(2, 1) (run 4's dt2 at run 5's spacing);
 #  3) bdg: one DAgger round, 120 episodes driven by bw's T=5 model every 7 frames (seeds 7000 + 500 * seed ..),
 #     labelled by the expert and added to the 240; 600 steps from bw for every T (run 5's w7dg);
-#  3b) bdg2, bdg3, ..: another round (session 30; session 32 the third) while the last round's driver completed fewer
-#     than ROUND2_BELOW % (80) of the episodes it drove, up to MAX_ROUNDS (3) rounds in all (ROUNDS=auto; ROUNDS=N
-#     runs exactly N). Training seed 1's bw completed 64 % and its bdg T=5 scored 72 %, below the target; seeds 0 and
-#     2: 87 and 82 %, bdg 93 and 87 %. Round k: 120 more episodes driven by the last round's T=5 model (seeds
-#     7000 + 120 * (k - 1) + 500 * seed ..), added to a copy of the last round's data; 600 steps from it for every T;
+#  3b) bdg2, bdg3, ..: another round (session 30) while the last round's driver completed fewer than ROUND2_BELOW %
+#     (80) of the episodes it drove, up to MAX_ROUNDS (2) rounds in all (ROUNDS=auto; ROUNDS=N runs exactly N).
+#     Training seed 1's bw completed 64 % and its bdg T=5 scored 72 %, below the target; seeds 0 and 2: 87 and 82 %,
+#     bdg 93 and 87 %. Round k: 120 more episodes driven by the last round's T=5 model (seeds
+#     7000 + 120 * (k - 1) + 500 * seed ..), added to a copy of the last round's data; 600 steps from it for every T.
+#     A third round (session 32, MAX_ROUNDS=3: seed 1's second driver completed 72 %) left its T=5 at 78 % (79 after
+#     two; paired 6 : 7), so the default stops at two;
 #  4) the cells: 100 episodes (seeds 100000..), no shuffle, the policy every 7 frames: T=1, T=3, T=5 sliding, T=5 run
 #     at T=1, for the final stage (the last round's) and, for the learning curve, every round before it and bw.
 # Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in two
@@ -28,7 +30,7 @@
 # two cores made T=5 3x slower still.
 # Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
 # (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
-# Usage: [ROUNDS=auto|N] [MAX_ROUNDS=3] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
+# Usage: [ROUNDS=auto|N] [MAX_ROUNDS=2] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
 #   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5; 31: /work/runs24 4 1 3 5)
 set -euo pipefail
 RUNS=${1:-/work/runs20}
@@ -40,7 +42,7 @@ SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 DS=$RUNS/sg_b240
 ROUNDS=${ROUNDS:-auto}  # DAgger rounds: a number, or auto (another one while the last one's driver was weak; see 3b)
 ROUND2_BELOW=${ROUND2_BELOW:-80}  # auto's threshold: the last driver's success rate in %, the issue's T=5 target
-MAX_ROUNDS=${MAX_ROUNDS:-3}  # auto's most rounds
+MAX_ROUNDS=${MAX_ROUNDS:-2}  # auto's most rounds
 mkdir -p "$RUNS"
 . "$HERE/shell_game_common.sh"  # MODEL, PY, json_get, finetune() and dagger_round()
 TIMES=$RUNS/budget_times.txt

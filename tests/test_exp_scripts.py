@@ -416,7 +416,7 @@ def test_shell_game_budget_second_dagger_round_when_the_first_driver_was_weak(tm
                         FAKE_DRIVER_SUCCESS=success)
     times = (runs / "budget_times.txt").read_text()
     first = success.removeprefix("bw=")
-    assert f"round 1's driver completed {first} % of its episodes; ROUNDS={rounds}, threshold 80 %, at most 3: " \
+    assert f"round 1's driver completed {first} % of its episodes; ROUNDS={rounds}, threshold 80 %, at most 2: " \
            f"round 2 {int(second)}" in times
     cells = {f"eval/{s}_s1_none_{c}_i7" for s in ("bdg", "bw") for c in ("t1", "t5s", "t5x1")}
     if not second:
@@ -436,15 +436,17 @@ def test_shell_game_budget_second_dagger_round_when_the_first_driver_was_weak(tm
                          FAKE_DRIVER_SUCCESS=success) == []
 
 
-@pytest.mark.parametrize("success,rounds", [("bw=64.2,bdg=71.7", 3), ("bw=64.2,bdg=71.7,bdg2=10", 3),
-                                            ("bw=64.2,bdg=90", 2)])
+@pytest.mark.parametrize("success,most,rounds", [("bw=64.2,bdg=71.7", "3", 3), ("bw=64.2,bdg=71.7,bdg2=10", "3", 3),
+                                                 ("bw=64.2,bdg=90", "3", 2), ("bw=64.2,bdg=71.7", "", 2)])
 def test_shell_game_budget_auto_runs_another_round_while_the_last_driver_was_weak(tmp_path: Path, success: str,
-                                                                                 rounds: int) -> None:
-    """ROUNDS=auto (session 32): round k + 1 while round k's driver completed under 80 %, at most MAX_ROUNDS (3).
-    Training seed 1's second driver completed 71.7 %: a third round, driven by bdg2's T=5 model on a copy of bdg2's
-    data, seeds 7240 + 500 * seed; the cells of every round and bw."""
+                                                                                 most: str, rounds: int) -> None:
+    """ROUNDS=auto: round k + 1 while round k's driver completed under 80 %, at most MAX_ROUNDS (default 2). With
+    MAX_ROUNDS=3 (session 32: training seed 1's second driver completed 71.7 %) a third round, driven by bdg2's T=5
+    model on a copy of bdg2's data, seeds 7240 + 500 * seed; the cells of every round and bw."""
     runs = tmp_path / "runs"
-    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "1", "1", "5", FAKE_DRIVER_SUCCESS=success)
+    env = {"MAX_ROUNDS": most} if most else {}
+    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "1", "1", "5", FAKE_DRIVER_SUCCESS=success,
+                        **env)
     stages = ["bdg", "bdg2", "bdg3"][:rounds]
     daggers = [e for e in log if e["command"] == "record"][1:]
     assert [e["out"] for e in daggers] == [f"sg_{s}_s1" for s in stages]
