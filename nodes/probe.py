@@ -23,6 +23,7 @@ from typing import Any, Callable
 from nodes import messages as M
 from nodes.keys import SPECS, Keys
 from nodes.node import open_session, watch_alive, zenoh_config
+from nodes.supervisor import set_session_nice
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -137,8 +138,9 @@ class Probe:
 class LaunchedStack:
     """``streampi launch`` of a TOML text in a subprocess, with its log dir under ``workdir``.
 
-    ``nice`` > 0 runs the supervisor and so every node it starts at that lower CPU priority, for tests that share
-    the CPU with something that stands for another machine (the dashboard test's browser)."""
+    ``nice`` > 0 runs the supervisor and so every node it starts at that lower CPU priority (their scheduler
+    autogroups included: ``set_session_nice``), for tests that share the CPU with something that stands for another
+    machine (the dashboard test's browser)."""
 
     def __init__(self, toml_text: str, workdir: str | os.PathLike, port: int | None = None,
                  extra_args: list[str] | None = None, name: str = "stack", nice: int = 0) -> None:
@@ -157,6 +159,8 @@ class LaunchedStack:
         self.out = open(self.workdir / f"{name}_supervisor.out", "wb")
         self.proc = subprocess.Popen(cmd, stdout=self.out, stderr=subprocess.STDOUT, env=env, cwd=str(REPO),
                                      start_new_session=True)
+        if nice:
+            set_session_nice(self.proc.pid, nice)
 
     def status(self) -> dict:
         try:

@@ -117,6 +117,28 @@ def _loopback(endpoint: str) -> str:
     return endpoint.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
 
 
+def set_session_nice(pid: int, nice: int) -> None:
+    """Set the scheduler autogroup niceness of ``pid``'s session (it must lead one, as start_new_session makes it).
+
+    With Linux's autogroups on (``/proc/sys/kernel/sched_autogroup_enabled``), CPU is shared between sessions first,
+    and a new session's group starts at nice 0 whatever the niceness of its processes: a niced stack's nodes would
+    still each take a full share from everything else (measured: headless Chromium beside a ``nice 19`` stack got
+    ~0.4 of two cores and answered a click in 10-60 s). No autogroups (kernel option off, not Linux): nothing to do,
+    the process niceness alone counts."""
+    try:
+        with open(f"/proc/{pid}/autogroup", "w") as f:
+            f.write(str(nice))
+    except OSError:
+        pass
+
+
+def carry_niceness(pid: int) -> None:
+    """A child started in its own session keeps this process's niceness there (see ``set_session_nice``)."""
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    if nice > 0:
+        set_session_nice(pid, nice)
+
+
 def _die_with_parent() -> None:
     """Runs in the child before exec: SIGKILL it if the supervisor dies (even by kill -9).
 
@@ -213,6 +235,7 @@ class Supervisor:
         child.proc = subprocess.Popen(self.command(child.spec), stdin=subprocess.DEVNULL, stdout=logf,
                                       stderr=subprocess.STDOUT, env=env, cwd=str(REPO), start_new_session=True,
                                       preexec_fn=_die_with_parent)
+        carry_niceness(child.proc.pid)
         logf.close()  # the child holds its own descriptor
         child.state, child.started_at, child.alive, child.heartbeat = "running", time.monotonic(), False, None
         log.info("started %s (pid %d)", child.spec.name, child.proc.pid)

@@ -64,13 +64,16 @@ name = "dashboard"
 args = ["--port", "{hport}"]
 env = {{ OMP_NUM_THREADS = "1" }}
 """
-    # The browser stands for the user's machine. Sharing two cores with the stack's busy main threads it got a
-    # fifth of a core: page calls took 4-20 s here, over 60 s on a slower CI host. Below the browser they take ~2 s.
-    s = LaunchedStack(toml, work, nice=19)
-    probe = Probe(ROBOT, s.endpoint)
-    for key in ("cache_status", "executor_status", "chunk"):
-        probe.watch(key)
+    # The browser stands for the user's machine. Sharing two cores with the stack's busy main threads (each node its
+    # own session, so its own scheduler group) it got a fifth of a core: page calls took 4-20 s here, over 60 s on a
+    # slower CI host. Below the browser they take ~2 s. Nice 10, not 19: a stack given almost no CPU left the
+    # restarted policy too slow to come back within the test's wait.
+    s = LaunchedStack(toml, work, nice=10)
+    probe = None
     try:
+        probe = Probe(ROBOT, s.endpoint)  # inside the try: a probe that cannot connect must not orphan the stack
+        for key in ("cache_status", "executor_status", "chunk"):
+            probe.watch(key)
         nodes = ("sim", "policy", "executor", "dashboard")
         assert wait_for(lambda: all(probe.alive.get(n) for n in nodes), 120), f"stack did not come up\n{s.logs()}"
         assert wait_for(lambda: probe.count("chunk") >= 2, 60), f"no chunks\n{s.logs()}"
@@ -79,8 +82,19 @@ env = {{ OMP_NUM_THREADS = "1" }}
             s.page, s.probe = page, probe
             yield s
     finally:
-        probe.close()
+        if probe is not None:
+            probe.close()
         s.stop()
+
+
+def test_the_stack_runs_below_the_browser(stack):
+    """Every node at nice 10, its own session's scheduler autogroup too where the kernel has them."""
+    for name in ("sim", "policy", "executor", "dashboard"):
+        pid = stack.node(name)["pid"]
+        assert os.getpriority(os.PRIO_PROCESS, pid) == 10, name
+        group = f"/proc/{pid}/autogroup"
+        if os.path.exists(group):
+            assert open(group).read().split()[-1] == "10", (name, open(group).read())
 
 
 def test_real_cameras_are_not_blank(stack):
@@ -139,7 +153,7 @@ def test_dashboard_survives_policy_restart(stack):
     pid = stack.node("policy")["pid"]
     dash_pid = stack.node("dashboard")["pid"]
     os.kill(pid, signal.SIGKILL)
-    B.wait_for(lambda: (lambda r: r is not None and r[0] and r[1] >= restarts0 + 1)(B.node_row(page, "policy")), 90,
+    B.wait_for(lambda: (lambda r: r is not None and r[0] and r[1] >= restarts0 + 1)(B.node_row(page, "policy")), 120,
                period=0.5, what="policy restarted and shown up again with one more restart")
     assert stack.node("dashboard")["pid"] == dash_pid  # the dashboard itself was not restarted
     # the page counts restarts from liveliness tokens; the supervisor from its own bookkeeping

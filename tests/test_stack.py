@@ -126,7 +126,8 @@ def _rejected(probe, node, kind):
 def test_garbage_on_every_subscribed_key_is_counted_and_survived(stack):
     p = stack.probe
     assert wait_for(lambda: _all_alive(stack), 60)
-    assert p.wait_for(lambda: all(p.status_of(n) for n in NODES), 10)
+    # past "starting": a node's heartbeat runs from its first line, its subscriptions are declared during its setup
+    assert p.wait_for(lambda: all(p.status_of(n) and p.status_of(n).state != "starting" for n in NODES), 30)
     subscribed = {n: p.status_of(n).info["subscribed"] for n in NODES}
     assert "chunk" in subscribed["executor"] and "arm_command" in subscribed["sim"]
     before = {(n, SPECS[k].message): _rejected(p, n, SPECS[k].message) for n in NODES for k in subscribed[n]}
