@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+import zenoh
+
 from nodes import messages as M
 from nodes.keys import SPECS, Keys
 from nodes.node import open_session, watch_alive, zenoh_config
@@ -110,7 +112,9 @@ class Probe:
         """Publish a message (or raw bytes, to test how nodes cope with garbage)."""
         key = self.keys.key(key_name, **fields)
         if key not in self._pubs:
-            self._pubs[key] = self.session.declare_publisher(key)
+            # a probe's messages are few and must all arrive: the default (DROP) loses one now and then
+            # when the router's link to a busy node is full, which made counting tests flaky
+            self._pubs[key] = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
         self._pubs[key].put(payload if isinstance(payload, bytes) else M.encode(payload))
 
     def query(self, key_name: str, request: M.Message, timeout: float = 10.0) -> list[M.Message]:

@@ -149,8 +149,11 @@ def test_garbage_on_every_subscribed_key_is_counted_and_survived(stack):
     def all_counted():
         return all(_rejected(p, n, kind) - before[(n, kind)] >= k for (n, kind), k in sent.items())
 
-    assert p.wait_for(all_counted, 15), {
-        (n, kind): (_rejected(p, n, kind) - before[(n, kind)], k) for (n, kind), k in sent.items()}
+    def short() -> dict:  # (node, kind) -> (counted, sent), only where counting fell short
+        counted = {nk: _rejected(p, *nk) - before[nk] for nk in sent}
+        return {nk: (counted[nk], k) for nk, k in sent.items() if counted[nk] < k}
+
+    assert p.wait_for(all_counted, 15), short()
     # still alive, still working, the e-stop was not latched by junk
     assert _all_alive(stack)
     assert p.wait_for(lambda: p.count("chunk") > n_chunks + 3, 20), stack.logs()
