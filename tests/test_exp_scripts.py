@@ -395,7 +395,10 @@ def test_shell_game_budget_lanes_run_the_smaller_T_in_turn_and_give_the_largest_
     assert all(f"{phase}_t{t} " in times for phase in ("bw", "bdg") for t in (1, 3, 5))
     top = [e for e in log if e["command"] == "train" and e["out"].endswith("_t5")]
     marker = str(tmp_path / "runs" / ".rest_lane_done")
-    assert {(arg(e, "--threads"), arg(e, "--widen-when"), arg(e, "--widen-threads")) for e in top} == {("1", marker, "2")}
+    # a T=5 stage that starts while the other lane runs widens when it ends; one that starts after has both cores.
+    # With the fake's instant stages the other lane may well end first: only a phase's first stage is sure to be the former
+    flags = [(arg(e, "--threads"), arg(e, "--widen-when"), arg(e, "--widen-threads")) for e in top]
+    assert set(flags) <= {("1", marker, "2"), ("2", None, None)} and flags[0] == ("1", marker, "2"), flags
     assert all(arg(e, "--widen-when") is None for e in log if e["out"] in rest)
     alone = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(tmp_path / "alone"), "1", "5")
     stages = [e for e in alone if e["command"] == "train" and e["out"].endswith("_t5_s1")]
