@@ -45,6 +45,39 @@ def chromium_path() -> str:
 
 
 @contextmanager
+def open_page_socket(port: int, host: str = "127.0.0.1") -> Iterator:
+    """A viser client without a browser: the page's websocket, its messages read and dropped on a thread.
+    Enough for the server to count a page as open (tests of what the dashboard does with and without one):
+    viser counts a client from its first camera pose, which a page sends once its 3D view is up."""
+    import threading
+
+    import msgpack
+    import viser
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    ws = connect(f"ws://{host}:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+    ws.send(msgpack.packb({"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [1.0, 1.0, 1.0],
+                           "fov": 1.0, "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640,
+                           "look_at": [0.0, 0.0, 0.0], "up_direction": [0.0, 0.0, 1.0]}))
+
+    def drain() -> None:
+        try:
+            while True:
+                ws.recv()
+        except (ConnectionClosed, OSError):
+            pass
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    try:
+        yield ws
+    finally:
+        ws.close()
+        reader.join(timeout=5)
+
+
+@contextmanager
 def open_page(url: str, width: int = 1600, height: int = 1000, timeout: float = PAGE_TIMEOUT,
               scale: float = 1.0) -> Iterator:
     """A Playwright page on the dashboard, once the page has its first server state.
@@ -121,6 +154,21 @@ def cache_seqs(page) -> list[int]:
 def cache_images_shown(page) -> int:
     """How many cache thumbnails carry a real image (not the 'frame not seen' placeholder)."""
     return int(page.eval_on_selector_all(".streampi-cache-thumb img", "els => els.length"))
+
+
+def plot_line_pixels(page) -> list[int]:
+    """Per uPlot plot on the page, in page order: how many of its canvas pixels have the series' blue (#2a5ae6),
+    i.e. whether it draws a line (its legend swatch is HTML, not in the canvas)."""
+    return page.evaluate(
+        """() => [...document.querySelectorAll(".uplot canvas")].map(c => {
+            if (!c.width || !c.height) return 0;  // a plot that never laid out (what the empty-data bug looks like)
+            const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+            let n = 0;
+            for (let i = 0; i < d.length; i += 4)
+                if (d[i + 3] > 0 && Math.abs(d[i] - 42) < 40 && Math.abs(d[i + 1] - 90) < 40 && d[i + 2] > 180) n++;
+            return n;
+        })"""
+    )
 
 
 def estop_state(page) -> str:

@@ -7,7 +7,8 @@ every 5 frames, executor status), with a headless Chromium page connected the wh
 is what makes viser send every frame). Every ``--every`` seconds it samples the dashboard's RSS and
 CPU, the frames it received and drew (from its heartbeat) and the frames the page displayed.
 Writes ``docs/results/dashboard_soak.json`` (+ ``.png``: RSS and rates over time;
-``dashboard_soak_nobrowser.*`` with ``--no-browser``).
+``dashboard_soak_nobrowser.*`` with ``--no-browser``, where a bare websocket client stands in for the
+page: a dashboard with no client at all pushes nothing).
 """
 from __future__ import annotations
 
@@ -134,6 +135,11 @@ def run(minutes: float, every: float, browser: bool, out_dir: Path | None, hz: f
             page_ctx = open_page(f"http://127.0.0.1:{hport}", 1024, 700, timeout=90)
             page = page_ctx.__enter__()
             page.evaluate(FRAME_COUNTER_JS)
+        else:  # a viser client that reads every message and draws nothing: with none, the dashboard pushes nothing
+            from dashboards.browser import open_page_socket
+
+            page_ctx = open_page_socket(hport)
+            page_ctx.__enter__()
         t0 = time.monotonic()
         prev = None
         end = t0 + 60.0 * minutes

@@ -105,6 +105,14 @@ def add_rig(server: viser.ViserServer) -> None:
 BAD_NEWS = ("rejected", "malformed", "drop", "stale", "skip", "error", "overrun")  # counter names shown per node
 
 
+def plot_data(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A plot's (x, y), never empty: viser's uPlot that was once given empty data stays blank on a page
+    that is open while data arrives (seen with viser 1.1.1 in Chromium); one invisible NaN point avoids it."""
+    if len(t) == 0:
+        return np.zeros(1), np.full(1, np.nan)
+    return t, y
+
+
 def display_size(image: np.ndarray, min_width: int = 192) -> np.ndarray:
     """Small frames (96 px training size) repeated up by an integer factor so the page shows them at
     a readable size without blurring; larger frames pass unchanged."""
@@ -196,7 +204,7 @@ class DashboardUI:
             self._plots = {}
             for name, label in PLOTS.items():
                 self._plots[name] = gui.add_uplot(
-                    data=(np.zeros(0), np.zeros(0)),
+                    data=plot_data(np.zeros(0), np.zeros(0)),
                     series=(
                         viser.uplot.Series(label="t [s]"),
                         viser.uplot.Series(label=label, stroke="#2a5ae6", width=2),
@@ -401,17 +409,21 @@ class DashboardUI:
     def _draw_plots(self, now: float) -> None:
         for name, handle in self._plots.items():
             t, y = self.model.series(name)
-            handle.data = (t - now, y)  # seconds before now
+            handle.data = plot_data(t - now, y)  # seconds before now
 
     def run(self, stop: threading.Event, hz: float = 30.0) -> None:
         """Refresh loop; returns when ``stop`` is set. Wakes on every new camera frame (so none is
         skipped by aliasing against a fixed period) and at least ``hz`` times a second; at most
-        ``4 * hz``. Errors are printed and the loop goes on."""
+        ``4 * hz``. Errors are printed and the loop goes on. With no page open it pushes nothing: that
+        cost ~40 % of a core in the live stack (posing the arms, queueing messages nobody reads); a page
+        that opens later gets viser's kept scene, then everything that changed since on the next pass."""
         period = 1.0 / hz
         wake = self.model.frame_event
         while not stop.is_set():
             wake.wait(period)
             wake.clear()
+            if not self.server.get_clients():
+                continue
             t0 = time.monotonic()
             try:
                 self.refresh()

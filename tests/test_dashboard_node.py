@@ -2,12 +2,14 @@
 real Zenoh session (``dashboards.traffic``) reach the model; the page's controls publish; garbage
 is counted and survived."""
 import threading
+import time
 
 import numpy as np
 import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
+from dashboards.browser import open_page_socket  # noqa: E402
 from dashboards.node import MANIFEST, Dashboard  # noqa: E402
 from dashboards.traffic import SyntheticTraffic, client_config, router_config  # noqa: E402
 from nodes import messages as M  # noqa: E402
@@ -61,7 +63,20 @@ def test_messages_reach_the_model(dash):
     assert wait_for(lambda: len(m.series("executor_hz")[1]) >= 2, 20)
     assert 150 < np.median(m.series("executor_hz")[1]) < 250  # from the ticks counter, 200 Hz
     assert wait_for(lambda: {"sim", "policy", "executor", "dashboard"} <= set(m.nodes()), 20)
-    assert wait_for(lambda: d.ui.drawn["front"] > 5, 20)  # frames pushed to the page
+
+
+def test_frames_are_pushed_only_while_a_page_is_open(dash):
+    d, _, _ = dash
+    assert wait_for(lambda: d.model.frame("front") is not None, 20)
+    time.sleep(1.0)  # ~30 frames arrive with nobody looking
+    assert d.ui.drawn["front"] == 0 and not d.server.get_clients()
+    with open_page_socket(d.server.get_port()):
+        assert wait_for(lambda: d.ui.drawn["front"] > 5, 20)  # frames pushed to the page
+    assert wait_for(lambda: not d.server.get_clients(), 10)
+    time.sleep(0.3)  # a refresh already past its check may still finish
+    settled = d.ui.drawn["front"]
+    time.sleep(1.0)
+    assert d.ui.drawn["front"] == settled
 
 
 def test_controls_publish(dash):

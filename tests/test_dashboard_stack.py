@@ -105,6 +105,12 @@ def test_real_cameras_are_not_blank(stack):
     assert B.wait_for(ok, 90, period=0.5, what="three non-blank sim cameras")
 
 
+def test_every_plot_draws_its_line(stack):
+    # the dashboard pushes nothing before this page opened, so every plot got its first data on a live page
+    assert B.wait_for(lambda: (n := B.plot_line_pixels(stack.page)) and min(n) > 50, 60, period=1.0,
+                      what="a line in every plot")
+
+
 def _page_matches_recent_status(page, probe, window: float = 3.0) -> int | None:
     got = B.cache_seqs(page)
     recent = [[e.seq for e in m.entries] for t, m in probe.arrivals("cache_status") if time.monotonic() - t < window]
