@@ -1,0 +1,113 @@
+"""``streampi bench train``: where a training step's time goes, per number of frames T.
+
+One step as ``streampi train`` runs it (flow-matching loss forward, backward, gradient clipping, AdamW) on a
+random batch of the real shapes, against the vision tower alone (forward + backward on the same images). The
+difference is the backbone, the action expert and the optimizer. Batch building is not included: training reads
+decoded frames from the local frame cache. The question it answers: how much would a stage that freezes the
+vision tower (and caches its features) save? Default model: the shell game recipes' (``MODEL`` in
+``scripts/shell_game_common.sh``).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from streampi.bench import report
+
+COMMON_SH = Path(__file__).resolve().parents[2] / "scripts" / "shell_game_common.sh"
+
+
+def recipe_overrides() -> str:
+    """The ``MODEL`` overrides the shell game scripts train with (one source: the script)."""
+    m = re.search(r'^MODEL="([^"]+)"', COMMON_SH.read_text(), re.MULTILINE)
+    if m is None:
+        raise RuntimeError(f"no MODEL=\"...\" line in {COMMON_SH}")
+    return m.group(1)
+
+
+def random_batch(config, batch_size: int, frames: int, g: torch.Generator) -> dict[str, torch.Tensor]:
+    """A batch with the contract's shapes (streampi/model/batch.py), every unit, view and token valid."""
+    B, T, V, S = batch_size, frames, config.num_views, config.vision.image_size
+    L, H, A = config.max_prompt_len, config.action_horizon, config.action_dim
+    return {
+        "images": torch.rand(B, T, V, 3, S, S, generator=g) * 2 - 1,
+        "image_valid": torch.ones(B, T, V, dtype=torch.bool),
+        "unit_valid": torch.ones(B, T, dtype=torch.bool),
+        "tokens": torch.randint(0, 200, (B, T, L), generator=g),
+        "token_valid": torch.ones(B, T, L, dtype=torch.bool),
+        "actions": torch.randn(B, H, A, generator=g),
+        "action_valid": torch.ones(B, H, dtype=torch.bool),
+    }
+
+
+def _median_ms(fn, steps: int, warmup: int = 2) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3)
+
+
+def measure(preset_name: str, overrides: str, frames: int, batch_size: int, steps: int) -> dict:
+    from streampi.train import TrainConfig, build_model
+
+    model = build_model(TrainConfig(dataset="", out="", preset=preset_name, overrides=overrides))
+    config = model.config
+    g = torch.Generator().manual_seed(frames)
+    batch = random_batch(config, batch_size, frames, g)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
+
+    def full_step() -> None:
+        model.loss(batch, generator=g).backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        optimizer.step()
+        optimizer.zero_grad(set_to_none=True)
+
+    views = batch["images"].flatten(0, 2)  # (B*T*V, 3, S, S): what the loss sends through the tower
+
+    def vision_step() -> None:
+        model.vision(views).square().mean().backward()
+        model.zero_grad(set_to_none=True)
+
+    full = _median_ms(full_step, steps)
+    vision = _median_ms(vision_step, steps)
+    return {"frames": frames, "batch_size": batch_size, "steps": steps, "unit_len": config.unit_len,
+            "params": sum(p.numel() for p in model.parameters()), "step_ms": full, "vision_fwd_bwd_ms": vision,
+            "vision_share": vision / full, "rest_ms": full - vision}
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="streampi bench train", description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="tiny")
+    ap.add_argument("--overrides", default=None, help="preset overrides (default: the shell game recipes' MODEL)")
+    ap.add_argument("--frames", default="1,3,5")
+    ap.add_argument("--batch-size", type=int, default=32)
+    ap.add_argument("--steps", type=int, default=8, help="timed steps per T (after 2 untimed)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", default=None, help="results directory (default docs/results)")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    overrides = recipe_overrides() if args.overrides is None else args.overrides
+    load_before = os.getloadavg()[0]
+    results = [measure(args.preset, overrides, int(t), args.batch_size, args.steps) for t in args.frames.split(",")]
+    rows = [[r["frames"], r["batch_size"], round(r["step_ms"], 1), round(r["vision_fwd_bwd_ms"], 1),
+             f"{100 * r['vision_share']:.0f} %", round(r["rest_ms"], 1)] for r in results]
+    table = report.format_table(["T", "batch", "step ms (median)", "vision fwd+bwd ms", "vision share",
+                                 "rest ms (backbone, expert, AdamW)"], rows)
+    load = (load_before, os.getloadavg()[0])
+    table += (f"\n\n{results[0]['params']:,} parameters, {results[0]['unit_len']} tokens per unit; "
+              f"torch threads {args.threads}; 1-min load average before/after: {load[0]:.1f} / {load[1]:.1f}")
+    command = (f"streampi bench train --preset {args.preset} --frames {args.frames} --batch-size {args.batch_size} "
+               f"--steps {args.steps} --threads {args.threads}" + (f" --overrides {args.overrides}" if args.overrides else ""))
+    report.write("train_step", {"preset": args.preset, "overrides": overrides, "results": results,
+                                "load_average": load}, table, command, out_dir=args.out)
+    return 0
