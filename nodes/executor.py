@@ -142,7 +142,7 @@ class ExecutorNode:
             old = self.executor
             with self._lock:
                 self._carried.update(old.counters)
-            self.executor = ChunkExecutor(self.config)
+            self.executor = ChunkExecutor(self.config, kinematics=old.kinematics)
             if old.estopped:
                 self.executor.estop("kept across an episode reset")
         t = now()

@@ -391,6 +391,12 @@ class ChunkExecutor:
             self.counters["estop_resets"] += 1
 
     @property
+    def kinematics(self) -> Any:
+        """The collision / IK model in use (None without one). A replacement executor can share it instead of
+        loading the Pinocchio models again (~11 ms, on the executor node's 200 Hz thread at every episode reset)."""
+        return self._kin
+
+    @property
     def estopped(self) -> bool:
         return self._estop_reason is not None
 
