@@ -2,6 +2,9 @@
 # MODEL: the 0.75 M-parameter tiny variant of every run since run 3: front camera only, patch 8 pooled 4x4
 # to 9 tokens per view, 56 prompt slots.
 MODEL="num_views=1,max_prompt_len=56,vision__patch_size=8,vision__width=64,vision__depth=2,vision__mlp_dim=128,vision__heads=2,vision__pool=4,backbone__width=96,backbone__depth=3,backbone__mlp_dim=256,backbone__heads=2,backbone__head_dim=48,expert__width=64,expert__depth=3,expert__mlp_dim=128,expert__heads=2,expert__head_dim=48"
+# MODEL_EXTRA: overrides appended (a later key wins), e.g. the compact prompt of session 33:
+# MODEL_EXTRA=tokenizer=bytes_compact,vocab_size=518,max_prompt_len=32 (units of 41 tokens instead of 65)
+MODEL="$MODEL${MODEL_EXTRA:+,$MODEL_EXTRA}"
 PY=${PY:-.venv/bin/python}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 

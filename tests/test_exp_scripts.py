@@ -406,6 +406,14 @@ def test_shell_game_budget_lanes_run_the_smaller_T_in_turn_and_give_the_largest_
     assert not list((tmp_path / "alone").glob(".rest_lane_done*"))
 
 
+def test_model_extra_appends_to_every_stages_model_overrides(tmp_path: Path) -> None:
+    extra = "tokenizer=bytes_compact,vocab_size=518,max_prompt_len=32"
+    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(tmp_path / "runs"), "0", "1", "5", MODEL_EXTRA=extra)
+    trains = [e for e in log if e["command"] == "train"]
+    assert trains and all(arg(e, "--overrides").endswith("," + extra) for e in trains)
+    assert all("max_prompt_len=56" in arg(e, "--overrides") for e in trains)  # still there, overridden by the later key
+
+
 @pytest.mark.parametrize("rounds,success,second", [("auto", "64.2", True), ("auto", "80.0", False), ("1", "10.0", False),
                                                    ("2", "100.0", True)])
 def test_shell_game_budget_second_dagger_round_when_the_first_driver_was_weak(tmp_path: Path, rounds: str, success: str,

@@ -122,6 +122,23 @@ def test_byte_tokenizer_prompt_round_trips_the_pi05_text():
         tok.encode_prompt("x", [256])
 
 
+def test_compact_byte_tokenizer_is_the_same_text_in_22_fewer_tokens_with_the_same_state_symbols():
+    from streampi.model.prompt import state_token_mask
+    from streampi.model.tokenizer import CompactByteTokenizer
+
+    tok, full = CompactByteTokenizer(), ByteTokenizer()
+    bins = list(range(0, 256, 19))  # 14 bins
+    ids, ref = tok.encode_prompt("find the ball", bins), full.encode_prompt("find the ball", bins)
+    assert tok.decode(ids) == full.decode(ref) == f"Task: find the ball, State: {' '.join(map(str, bins))};\nAction: "
+    assert len(ref) - len(ids) == 22 and max(ids) < tok.vocab_size == 518
+    assert state_token_mask(np.array(ids), tok).sum() == len(bins)  # hiding the state finds exactly its symbols
+    cfg = preset("tiny", tokenizer="bytes_compact", vocab_size=518, max_prompt_len=32)
+    tokens, valid = PromptBuilder(cfg)("find the ball", np.zeros(14))
+    assert valid.sum() == 31 and tokens[0] == tok.bos_id
+    with pytest.raises(ValueError, match="vocab"):  # the model needs the three extra symbols
+        PromptBuilder(preset("tiny", tokenizer="bytes_compact"))
+
+
 def test_state_discretization_and_prompt_builder():
     bins = discretize_state(np.array([-1.0, -0.999, 0.0, 0.999, 1.0, 5.0]), dim=8)
     assert bins.tolist() == [0, 0, 128, 255, 255, 255, 128, 128]

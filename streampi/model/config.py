@@ -77,7 +77,7 @@ class ModelConfig:
     expert: GemmaConfig = field(default_factory=lambda: GemmaConfig(128, 4, 256, 4, 1, 48))
     num_views: int = 3  # camera views per unit (missing views are masked but keep their slots)
     vocab_size: int = 515  # byte tokenizer: 3 specials + 256 bytes + 256 state-bin symbols
-    tokenizer: Literal["bytes", "sentencepiece"] = "bytes"
+    tokenizer: Literal["bytes", "bytes_compact", "sentencepiece"] = "bytes"  # bytes_compact needs vocab_size 518
     max_prompt_len: int = 112  # prompt tokens per unit (instruction + discretized state), padded
     state_dim: int = 14  # state is zero-padded to this many dims before discretization
     action_dim: int = 14  # actions are zero-padded to this many dims
@@ -98,8 +98,8 @@ class ModelConfig:
                 raise ValueError(f"backbone.{name}={getattr(b, name)} != expert.{name}={getattr(e, name)}")
         if self.intra_unit not in ("bidirectional", "causal"):
             raise ValueError(f"intra_unit must be 'bidirectional' or 'causal', got {self.intra_unit!r}")
-        if self.tokenizer not in ("bytes", "sentencepiece"):
-            raise ValueError(f"tokenizer must be 'bytes' or 'sentencepiece', got {self.tokenizer!r}")
+        if self.tokenizer not in ("bytes", "bytes_compact", "sentencepiece"):
+            raise ValueError(f"tokenizer must be 'bytes', 'bytes_compact' or 'sentencepiece', got {self.tokenizer!r}")
 
     @property
     def unit_len(self) -> int:

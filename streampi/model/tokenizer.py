@@ -4,6 +4,10 @@ Byte-level vocabulary (515 ids): 0 pad, 1 bos, 2 eos, 3..258 the UTF-8 bytes, 25
 state-bin symbols "0".."255". The state bins are written as text in the prompt, as pi0.5 does;
 the byte tokenizer just spells each bin number with one symbol instead of 1-3 digit bytes, which
 keeps the prompt short enough for CPU training. ``decode`` gives back the very same text.
+
+``bytes_compact`` (518 ids) adds one symbol for each of the template's three fixed pieces ("Task: ",
+", State: ", ";\nAction: "), as Gemma's vocabulary has a token or two for each: spelled in bytes they were
+25 of the shell game's 53 prompt tokens. Same text, same state symbols; its prompts are 22 tokens shorter.
 """
 from __future__ import annotations
 
@@ -30,12 +34,12 @@ class ByteTokenizer:
         return [BOS, *self.encode(f"Task: {task}, State: "), *(self.bin_offset + int(b) for b in bins), *self.encode(";\nAction: ")]
 
     def decode(self, ids: Sequence[int]) -> str:
-        out: list[str] = []
         buf = bytearray()
         bins: list[str] = []
+        pieces = getattr(self, "pieces", {})
         for i in ids:
             i = int(i)
-            if self.bin_offset <= i < self.vocab_size:
+            if self.bin_offset <= i < self.bin_offset + 256:
                 bins.append(str(i - self.bin_offset))
                 continue
             if bins:
@@ -43,10 +47,24 @@ class ByteTokenizer:
                 bins = []
             if self.byte_offset <= i < self.bin_offset:
                 buf.append(i - self.byte_offset)
+            elif i in pieces:
+                buf.extend(pieces[i].encode())
         if bins:
             buf.extend(" ".join(bins).encode())
-        out.append(buf.decode("utf-8", errors="replace"))
-        return "".join(out)
+        return buf.decode("utf-8", errors="replace")
+
+
+class CompactByteTokenizer(ByteTokenizer):
+    """The byte tokenizer with one symbol per fixed template piece (ids 515-517)."""
+
+    TASK, STATE, ACTION = 515, 516, 517
+    pieces = {TASK: "Task: ", STATE: ", State: ", ACTION: ";\nAction: "}
+    vocab_size = 518
+
+    def encode_prompt(self, task: str, bins: Sequence[int]) -> list[int]:
+        if any(not 0 <= int(b) < 256 for b in bins):
+            raise ValueError("state bins must lie in 0..255")
+        return [BOS, self.TASK, *self.encode(task), self.STATE, *(self.bin_offset + int(b) for b in bins), self.ACTION]
 
 
 class SentencePieceTokenizer:
@@ -78,6 +96,8 @@ class SentencePieceTokenizer:
 def make_tokenizer(kind: str = "bytes", model_path: str | None = None):
     if kind == "bytes":
         return ByteTokenizer()
+    if kind == "bytes_compact":
+        return CompactByteTokenizer()
     if kind == "sentencepiece":
         if not model_path:
             raise ValueError("tokenizer 'sentencepiece' needs model_path to a local .model file")
