@@ -4,7 +4,7 @@
 # interval jittered when those cells were evaluated (exp_shell_game_eval.sh t5x3 t5t t5j), and every stage's
 # training log (their wall times), for every (run_dir, seed) pair given; the text above the table is the first run
 # directory's notes_budget.md (the script's budget_times.txt holds the whole run's laps).
-# Usage: scripts/report_shell_game_budget.sh [run_dir seed]...   (session 31: /work/runs20 0 /work/runs21 1 /work/runs22 2 /work/runs23 3 /work/runs24 4)
+# Usage: [NAME=page] scripts/report_shell_game_budget.sh [run_dir seed]...   (default page shell_game_budget; session 31: /work/runs20 0 /work/runs21 1 /work/runs22 2 /work/runs23 3 /work/runs24 4)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/shell_game_common.sh  # stage_logs
@@ -26,5 +26,5 @@ while [ $# -gt 0 ]; do
   LOGS="$LOGS $(stage_logs "$RUNS" "$SFX" b1 b2a b2ax b2ad b2am bw bdg bdg2 bdg3)"
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
-${PY:-.venv/bin/python} -m streampi.experiments report --name shell_game_budget --eval $EVALS --train-log $LOGS \
+${PY:-.venv/bin/python} -m streampi.experiments report --name "${NAME:-shell_game_budget}" --eval $EVALS --train-log $LOGS \
     --notes-file "$NOTES"
