@@ -23,20 +23,23 @@ class ByteTokenizer:
     vocab_size = 3 + 256 + 256
     pad_id, bos_id, eos_id = PAD, BOS, EOS
     fixed_length_state = True  # one token per state bin: the prompt length depends only on the instruction
+    pieces: dict[int, str] = {}  # symbols that stand for a whole piece of the template (CompactByteTokenizer)
 
     def encode(self, text: str) -> list[int]:
         return [b + self.byte_offset for b in text.encode("utf-8")]
 
     def encode_prompt(self, task: str, bins: Sequence[int]) -> list[int]:
         """``"Task: {task}, State: {b0 b1 ...};\\nAction: "`` with one symbol per state bin, after bos."""
+        return [BOS, *self.encode(f"Task: {task}, State: "), *self.state_ids(bins), *self.encode(";\nAction: ")]
+
+    def state_ids(self, bins: Sequence[int]) -> list[int]:
         if any(not 0 <= int(b) < 256 for b in bins):
             raise ValueError("state bins must lie in 0..255")
-        return [BOS, *self.encode(f"Task: {task}, State: "), *(self.bin_offset + int(b) for b in bins), *self.encode(";\nAction: ")]
+        return [self.bin_offset + int(b) for b in bins]
 
     def decode(self, ids: Sequence[int]) -> str:
         buf = bytearray()
         bins: list[str] = []
-        pieces = getattr(self, "pieces", {})
         for i in ids:
             i = int(i)
             if self.bin_offset <= i < self.bin_offset + 256:
@@ -47,8 +50,8 @@ class ByteTokenizer:
                 bins = []
             if self.byte_offset <= i < self.bin_offset:
                 buf.append(i - self.byte_offset)
-            elif i in pieces:
-                buf.extend(pieces[i].encode())
+            elif i in self.pieces:
+                buf.extend(self.pieces[i].encode())
         if bins:
             buf.extend(" ".join(bins).encode())
         return buf.decode("utf-8", errors="replace")
@@ -62,9 +65,7 @@ class CompactByteTokenizer(ByteTokenizer):
     vocab_size = 518
 
     def encode_prompt(self, task: str, bins: Sequence[int]) -> list[int]:
-        if any(not 0 <= int(b) < 256 for b in bins):
-            raise ValueError("state bins must lie in 0..255")
-        return [BOS, self.TASK, *self.encode(task), self.STATE, *(self.bin_offset + int(b) for b in bins), self.ACTION]
+        return [BOS, self.TASK, *self.encode(task), self.STATE, *self.state_ids(bins), self.ACTION]
 
 
 class SentencePieceTokenizer:
