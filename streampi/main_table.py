@@ -61,11 +61,11 @@ ROWS = (
         "20:17); 72-74 min end to end",
         delta=7, trained=""),
     Row("shell game, the budget recipe, compact prompt", "shell_game_budget_compact",
-        {t: (f"bdg_t{t}",) for t in (1, 3, 5)},
+        {t: (f"bdg_t{t}", f"bdg_t{t}_s3") for t in (1, 3, 5)},
         "the budget recipe's first row with MODEL_EXTRA=tokenizer=bytes_compact,vocab_size=518,max_prompt_len=32: "
-        "the same prompt text in 31 tokens instead of 53 (41 per unit instead of 65); training seed 0 only, 31.4 min "
-        "from nothing to its models (session 33). T=5 against the standard prompt's seed 0 on these episodes 1:14: one "
-        "seed cannot tell the shorter prompt from a weak draw",
+        "the same prompt text in 31 tokens instead of 53 (41 per unit instead of 65); training seeds 0 / 3, 31.4 / 28.3 "
+        "min from nothing to their models (session 33). T=5 against the standard prompt's same seed on these "
+        "episodes 1:14 / 1:0: two seeds cannot tell the shorter prompt from a weak draw",
         delta=7, trained=""),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
