@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from streampi.bench import report
+from streampi.model.batch import random_batch
 
 COMMON_SH = Path(__file__).resolve().parents[2] / "scripts" / "shell_game_common.sh"
 
@@ -31,19 +32,13 @@ def recipe_overrides() -> str:
     return m.group(1)
 
 
-def random_batch(config, batch_size: int, frames: int, g: torch.Generator) -> dict[str, torch.Tensor]:
-    """A batch with the contract's shapes (streampi/model/batch.py), every unit, view and token valid."""
-    B, T, V, S = batch_size, frames, config.num_views, config.vision.image_size
-    L, H, A = config.max_prompt_len, config.action_horizon, config.action_dim
-    return {
-        "images": torch.rand(B, T, V, 3, S, S, generator=g) * 2 - 1,
-        "image_valid": torch.ones(B, T, V, dtype=torch.bool),
-        "unit_valid": torch.ones(B, T, dtype=torch.bool),
-        "tokens": torch.randint(0, 200, (B, T, L), generator=g),
-        "token_valid": torch.ones(B, T, L, dtype=torch.bool),
-        "actions": torch.randn(B, H, A, generator=g),
-        "action_valid": torch.ones(B, H, dtype=torch.bool),
-    }
+def full_batch(config, batch_size: int, frames: int, g: torch.Generator) -> dict[str, torch.Tensor]:
+    """``random_batch`` with every unit and prompt token valid: the costliest step of that shape (a masked unit
+    would skip the vision tower, a shorter prompt is trimmed), so runs with different draws time the same work."""
+    batch = random_batch(config, batch_size, frames, g)
+    batch["unit_valid"][:] = True
+    batch["token_valid"][:] = True
+    return batch
 
 
 def _median_ms(fn, steps: int, warmup: int = 2) -> float:
@@ -63,7 +58,7 @@ def measure(preset_name: str, overrides: str, frames: int, batch_size: int, step
     model = build_model(TrainConfig(dataset="", out="", preset=preset_name, overrides=overrides))
     config = model.config
     g = torch.Generator().manual_seed(frames)
-    batch = random_batch(config, batch_size, frames, g)
+    batch = full_batch(config, batch_size, frames, g)
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
 
     def full_step() -> None:
