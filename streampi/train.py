@@ -72,6 +72,9 @@ class TrainConfig:
     # hide each sample's state tokens with this probability (1 = never show the state): the proprio shortcut
     # otherwise lets a policy ignore small objects in the images (see docs/results/rolling_ball_hidden.md)
     state_dropout: float = 0.0
+    # keep the vision tower at its --init weights: no gradient, so no backward through it and no activations kept
+    # (a frozen tower is also what a per-frame feature cache would need); the projection into the backbone still trains
+    freeze_vision: bool = False
     time_alpha: float = 1.5  # flow-matching time ~ Beta(time_alpha, 1); pi0.5 uses 1.5, larger = more weight near pure noise
     overrides: str = ""  # extra preset overrides "key=value,key=value"
 
@@ -156,8 +159,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     if cfg.batch_size % dist.world:
         raise ValueError(f"batch_size {cfg.batch_size} is not divisible by {dist.world} ranks")
 
+    if cfg.freeze_vision and not (cfg.init or cfg.resume):
+        raise ValueError("--freeze-vision keeps the tower's --init weights: it needs --init (or --resume)")
     torch.manual_seed(cfg.seed)  # same initial weights on every rank
     model = build_model(cfg).to(device)
+    if cfg.freeze_vision:
+        model.vision.requires_grad_(False)
     cameras = CAMERAS[: model.config.num_views]  # the views a model with fewer than 3 takes
     ds = LeRobotDataset(cfg.dataset)
     if dist.main:
@@ -169,7 +176,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     train_eps = episodes[: len(episodes) - cfg.val_episodes]
 
     start_step = 0
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.95))
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    optimizer = torch.optim.AdamW(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.95))
     builder = BatchBuilder(ds, cache, model.config, time_alpha=cfg.time_alpha)
     norm_stats = builder.norm_stats
     if cfg.resume and (out / "last" / "train_state.pt").exists():
@@ -237,7 +245,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_bf16):
             loss = step_fn(batch)
         (loss * weight).backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        grad_norm = torch.nn.utils.clip_grad_norm_(trainable, cfg.grad_clip)
         optimizer.step()
         optimizer.zero_grad(set_to_none=True)
 

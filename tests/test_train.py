@@ -126,6 +126,22 @@ def test_widen_when_takes_more_threads_from_the_step_its_file_appears(dataset, t
     assert json.loads((tmp_path / "a/final/config.json").read_text())["extra"]["train"]["widened_at_step"] == 3
 
 
+def test_freeze_vision_keeps_the_towers_init_weights_and_trains_the_rest(dataset, tmp_path):
+    main(_args(dataset, tmp_path / "a", 2, "--frames", "1"))
+    main(_args(dataset, tmp_path / "b", 3, "--init", str(tmp_path / "a/final"), "--freeze-vision", "--lr", "1e-2"))
+    a, b = load_file(tmp_path / "a/final/model.safetensors"), load_file(tmp_path / "b/final/model.safetensors")
+    tower = [k for k in a if k.startswith("vision.")]
+    assert tower and all(torch.equal(a[k], b[k]) for k in tower)
+    assert not torch.equal(a["vision_proj.weight"], b["vision_proj.weight"])  # the projection into the backbone trains
+    assert not torch.equal(a["embed.weight"], b["embed.weight"])
+    # resumed, the optimizer's state matches the trainable parameters it was saved with
+    main(_args(dataset, tmp_path / "b", 5, "--init", str(tmp_path / "a/final"), "--freeze-vision", "--lr", "1e-2", "--resume"))
+    c = load_file(tmp_path / "b/final/model.safetensors")
+    assert all(torch.equal(a[k], c[k]) for k in tower) and not torch.equal(b["embed.weight"], c["embed.weight"])
+    with pytest.raises(ValueError, match="needs --init"):  # a frozen random tower is a mistake, not a recipe
+        main(_args(dataset, tmp_path / "c", 1, "--freeze-vision"))
+
+
 def test_ddp_two_processes_equal_one(dataset, tmp_path):
     main(_args(dataset, tmp_path / "single", 3))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
