@@ -75,6 +75,8 @@ class TrainConfig:
     # keep the vision tower at its --init weights: no gradient, so no backward through it and no activations kept
     # (a frozen tower is also what a per-frame feature cache would need); the projection into the backbone still trains
     freeze_vision: bool = False
+    # with freeze_vision: compute each frame's tower output once and reuse it (streampi.data.towercache); not with augment
+    cache_vision: bool = False
     time_alpha: float = 1.5  # flow-matching time ~ Beta(time_alpha, 1); pi0.5 uses 1.5, larger = more weight near pure noise
     overrides: str = ""  # extra preset overrides "key=value,key=value"
 
@@ -161,6 +163,10 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
 
     if cfg.freeze_vision and not (cfg.init or cfg.resume):
         raise ValueError("--freeze-vision keeps the tower's --init weights: it needs --init (or --resume)")
+    if cfg.cache_vision and not cfg.freeze_vision:
+        raise ValueError("--cache-vision reuses the tower's outputs, which only a frozen tower keeps: add --freeze-vision")
+    if cfg.cache_vision and cfg.augment:
+        raise ValueError("--cache-vision stores the tower's outputs of the decoded frames: --augment cannot reach them")
     torch.manual_seed(cfg.seed)  # same initial weights on every rank
     model = build_model(cfg).to(device)
     if cfg.freeze_vision:
@@ -180,6 +186,10 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     optimizer = torch.optim.AdamW(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.95))
     builder = BatchBuilder(ds, cache, model.config, time_alpha=cfg.time_alpha)
     norm_stats = builder.norm_stats
+    if cfg.cache_vision:
+        from streampi.data.towercache import TowerCache
+
+        builder.tower_cache = TowerCache(model.vision, cache, cameras, model.config.vision.image_size)
     if cfg.resume and (out / "last" / "train_state.pt").exists():
         from streampi import checkpoint
 
@@ -267,6 +277,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     stopped_early = stop < cfg.steps
     if dist.main:
         extra["train_wall_s"] = round(time.time() - t0, 1)
+        if builder.tower_cache is not None:
+            extra["tower_cache_frames"] = builder.tower_cache.computed  # of this call (a resumed one starts empty)
         if start_step < stop:  # a call with nothing left to train leaves ``last`` as it is
             _save(out / "last", model, norm_stats, optimizer, stop, cfg, extra)
         if not stopped_early:

@@ -100,6 +100,22 @@ def test_rope_rotation_is_relative():
     assert torch.allclose(s0, s1, atol=1e-4)
 
 
+def test_vision_features_in_place_of_images_give_the_same_loss():
+    cfg = micro_config()
+    model = StreamPI(cfg)
+    b = random_batch(cfg, 2, 3, torch.Generator().manual_seed(0))
+    b["unit_valid"][0, 0] = False  # a masked unit's features are not read, as its images are not
+    b["noise"], b["time"] = torch.randn(2, cfg.action_horizon, cfg.action_dim), torch.rand(2)
+    with torch.no_grad():
+        features = model.vision(b["images"].flatten(0, 2)).unflatten(0, b["images"].shape[:3])  # (B, T, V, P, Dv)
+    from_features = {k: v for k, v in b.items() if k != "images"} | {"vision_features": features}
+    torch.testing.assert_close(model.loss(from_features), model.loss(b), rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="exactly one of images and vision_features"):
+        model.loss(dict(b, vision_features=features))
+    with pytest.raises(ValueError, match="vision_features"):
+        model.loss(dict(from_features, vision_features=features[..., :-1]))
+
+
 def test_batch_contract_rejects_bad_batches():
     cfg = micro_config()
     b = random_batch(cfg, 2, 2)

@@ -142,6 +142,22 @@ def test_freeze_vision_keeps_the_towers_init_weights_and_trains_the_rest(dataset
         main(_args(dataset, tmp_path / "c", 1, "--freeze-vision"))
 
 
+def test_cache_vision_trains_the_same_weights_as_running_the_frozen_tower(dataset, tmp_path):
+    main(_args(dataset, tmp_path / "a", 2, "--frames", "1"))
+    frozen = ("--init", str(tmp_path / "a/final"), "--freeze-vision", "--lr", "1e-2")
+    main(_args(dataset, tmp_path / "run", 3, *frozen))
+    main(_args(dataset, tmp_path / "cached", 3, *frozen, "--cache-vision"))
+    run, cached = (load_file(tmp_path / d / "final/model.safetensors") for d in ("run", "cached"))
+    for k in run:
+        torch.testing.assert_close(run[k], cached[k], rtol=0, atol=1e-5)
+    extra = json.loads((tmp_path / "cached/final/config.json").read_text())["extra"]["train"]
+    assert 0 < extra["tower_cache_frames"] <= 12 + 15 + 18  # the frames the 3 batches drew, each computed once
+    with pytest.raises(ValueError, match="add --freeze-vision"):
+        main(_args(dataset, tmp_path / "c", 1, "--init", str(tmp_path / "a/final"), "--cache-vision"))
+    with pytest.raises(ValueError, match="--augment cannot"):
+        main(_args(dataset, tmp_path / "d", 1, *frozen, "--cache-vision", "--augment"))
+
+
 def test_ddp_two_processes_equal_one(dataset, tmp_path):
     main(_args(dataset, tmp_path / "single", 3))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

@@ -82,6 +82,8 @@ class BatchBuilder:
         self.ds, self.cache, self.config = ds, cache, config
         self.time_alpha = time_alpha  # flow-matching time ~ Beta(time_alpha, 1), see model.flow.sample_time
         self.cameras = CAMERAS[: config.num_views]
+        # a frozen tower's outputs per frame (streampi.data.towercache): batches then carry vision_features, not images
+        self.tower_cache = None
         missing = [c for c in self.cameras if c not in cache.cameras]
         if missing:
             raise ValueError(f"frame cache lacks cameras {missing}")
@@ -139,13 +141,16 @@ class BatchBuilder:
             raise ValueError(f"state_dropout must be in [0, 1], got {state_dropout}")
         hide = (torch.rand(n, generator=g) < state_dropout)[rows] if state_dropout > 0 else None
         frames = idx.frames[rows]  # (B, T)
-        imgs = self.cache.gather(frames, self.cameras)  # (B, T, V, H, W, 3) uint8
         f = torch.from_numpy(frames)
-        images = images_to_model(imgs, c.vision.image_size)
-        if augment:
-            images = color_jitter(images, g, n, rows)
+        if self.tower_cache is not None:
+            if augment:
+                raise ValueError("cached tower outputs are of the decoded frames: colour augmentation cannot reach them")
+            pixels = {"vision_features": self.tower_cache.gather(frames)}
+        else:
+            images = images_to_model(self.cache.gather(frames, self.cameras), c.vision.image_size)  # (B, T, V, 3, S, S)
+            pixels = {"images": color_jitter(images, g, n, rows) if augment else images}
         batch = {
-            "images": images,
+            **pixels,
             "image_valid": torch.ones(*frames.shape, len(self.cameras), dtype=torch.bool),
             "unit_valid": torch.from_numpy(idx.unit_valid[rows].copy()),
             "tokens": self.tokens[f],

@@ -16,6 +16,10 @@ L = config.max_prompt_len, H = config.action_horizon, A = config.action_dim):
 Optional: ``noise`` (B,H,A) and ``time`` (B,) fix the flow-matching draw (tests, evaluation of
 the loss); otherwise ``loss`` samples them.
 
+Instead of ``images`` a batch may carry ``vision_features`` (B,T,V,P,Dv) float32: the vision tower's output for
+each view (P = config.vision.tokens_per_view, Dv = config.vision.width), computed before by a frozen tower
+(``streampi.data.towercache``). Exactly one of the two is given.
+
 T may differ between batches (it is not a model parameter); all units of one batch have the
 same T. The state enters only through the prompt tokens (pi0.5 style), never as a float input.
 """
@@ -25,22 +29,25 @@ import torch
 
 from .config import ModelConfig
 
-REQUIRED_KEYS = ("images", "image_valid", "unit_valid", "tokens", "token_valid", "actions", "action_valid")
+REQUIRED_KEYS = ("image_valid", "unit_valid", "tokens", "token_valid", "actions", "action_valid")
 
 
 def validate_batch(batch: dict[str, torch.Tensor], config: ModelConfig) -> tuple[int, int]:
     """Check shapes and dtypes against the contract; returns (B, T). Raises ValueError naming the key."""
     missing = [k for k in REQUIRED_KEYS if k not in batch]
     if missing:
-        raise ValueError(f"batch is missing keys {missing}; required: {list(REQUIRED_KEYS)}")
-    images = batch["images"]
-    if images.dim() != 6:
-        raise ValueError(f"images must be (B,T,V,3,H,W), got shape {tuple(images.shape)}")
-    B, T = images.shape[:2]
+        raise ValueError(f"batch is missing keys {missing}; required: {list(REQUIRED_KEYS)} and images or vision_features")
+    pixels = [k for k in ("images", "vision_features") if k in batch]
+    if len(pixels) != 1:
+        raise ValueError(f"a batch carries exactly one of images and vision_features, this one {pixels or 'neither'}")
+    if batch["unit_valid"].dim() != 2:
+        raise ValueError(f"unit_valid must be (B,T), got shape {tuple(batch['unit_valid'].shape)}")
+    B, T = batch["unit_valid"].shape
     V, S, L = config.num_views, config.vision.image_size, config.max_prompt_len
     H, A = config.action_horizon, config.action_dim
+    views = {"images": (3, S, S), "vision_features": (config.vision.tokens_per_view, config.vision.width)}
     expected = {
-        "images": ((B, T, V, 3, S, S), torch.float32),
+        pixels[0]: ((B, T, V, *views[pixels[0]]), torch.float32),
         "image_valid": ((B, T, V), torch.bool),
         "unit_valid": ((B, T), torch.bool),
         "tokens": ((B, T, L), torch.int64),

@@ -50,19 +50,25 @@ class StreamPI(nn.Module):
                 nn.init.normal_(self.vision.keypoint_proj.weight, std=(2 * config.vision.width) ** -0.5)
 
     # ---- embedding -------------------------------------------------------------------------
-    def embed_units(self, images: torch.Tensor, image_valid: torch.Tensor, tokens: torch.Tensor, token_valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def embed_units(self, images: torch.Tensor | None, image_valid: torch.Tensor, tokens: torch.Tensor, token_valid: torch.Tensor,
+                    features: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Units (B, T, U, D) and per-token validity (B, T, U) from images (B,T,V,3,S,S) and prompts (B,T,L).
 
-        The ViT runs only on valid views; a missing view's slots are zeros and masked.
+        The ViT runs only on valid views; a missing view's slots are zeros and masked. ``features``
+        (B,T,V,P,Dv) replaces ``images`` with the ViT's output computed before (a frozen tower's cache).
         """
         B, T, V = image_valid.shape
         P = self.config.vision.tokens_per_view
         D = self.config.backbone.width
         flat_valid = image_valid.reshape(-1)
-        img_tokens = torch.zeros(B * T * V, P, D, device=images.device, dtype=self.vision_proj.weight.dtype)
+        img_tokens = torch.zeros(B * T * V, P, D, device=tokens.device, dtype=self.vision_proj.weight.dtype)
         if bool(flat_valid.any()):
-            views = images.reshape(B * T * V, *images.shape[3:])[flat_valid].to(img_tokens.dtype)
-            img_tokens[flat_valid] = self.vision_proj(self.vision(views))
+            if features is None:
+                views = images.reshape(B * T * V, *images.shape[3:])[flat_valid].to(img_tokens.dtype)
+                seen = self.vision(views)  # (n, P, Dv)
+            else:
+                seen = features.reshape(B * T * V, P, -1)[flat_valid].to(img_tokens.dtype)
+            img_tokens[flat_valid] = self.vision_proj(seen)
         img_tokens = img_tokens.reshape(B, T, V * P, D)
         txt = self.embed(tokens) * math.sqrt(D)
         units = torch.cat([img_tokens, txt.to(img_tokens.dtype)], dim=2)
@@ -95,11 +101,11 @@ class StreamPI(nn.Module):
         """Flow-matching loss on a training batch (see batch.py); one joint pass over prefix + actions."""
         c = self.config
         B, T = validate_batch(batch, c)
-        device = batch["images"].device
+        device = batch["actions"].device
         unit_valid = batch["unit_valid"]
         image_valid = batch["image_valid"] & unit_valid[..., None]  # masked units skip the ViT
         tokens, token_valid = trim_prompt_padding(batch["tokens"], batch["token_valid"])
-        units, tok_valid = self.embed_units(batch["images"], image_valid, tokens, token_valid)
+        units, tok_valid = self.embed_units(batch.get("images"), image_valid, tokens, token_valid, batch.get("vision_features"))
         block, valid, pos = prefix_layout(unit_valid, tok_valid, c.intra_unit)
         pre = units.reshape(B, -1, units.shape[-1])  # (B, T*U, D), U = this batch's unit length
         actions = batch["actions"]
