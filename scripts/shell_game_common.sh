@@ -24,13 +24,11 @@ BW_DELTA=7
 # one fine-tuning stage for one T ($T, training seed $SEED) with the settings every run-4/5 stage shares;
 # skipped when OUT already holds a final checkpoint. Extra flags override the defaults (argparse keeps the last
 # value), e.g. --delta 7, and $EXTRA (an ablation's flags) comes after them, so it overrides even those.
-# AUGMENT set and empty leaves out the colour augmentation (--augment), which train --cache-vision refuses, e.g.
-# AUGMENT= EXTRA="--freeze-vision --cache-vision" (session 34: the tower of b1 kept, its outputs computed once per frame).
 finetune() {
   local out=$1 init=$2 ds=$3 steps=$4 alpha=$5 focus=$6 val_eps=$7 val_every=$8
   shift 8
   [ -f "$out/final/model.safetensors" ] || $PY -m streampi.cli train --preset tiny --dataset "$ds" --val-episodes "$val_eps" \
-      --seed "${SEED:-0}" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 ${AUGMENT---augment} --time-alpha "$alpha" \
+      --seed "${SEED:-0}" --threads 1 --overrides "$MODEL" --no-progress --batch-size 32 --augment --time-alpha "$alpha" \
       --steps "$steps" --lr 3e-4 --warmup 10 --val-every "$val_every" --save-every 100 --focus "$focus" \
       --interval fixed --delta 5 --mask none --frames "$T" --init "$init" "$@" ${EXTRA:-} --out "$out" > "$out.log" 2>&1
 }

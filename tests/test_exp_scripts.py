@@ -414,19 +414,6 @@ def test_model_extra_appends_to_every_stages_model_overrides(tmp_path: Path) -> 
     assert all("max_prompt_len=56" in arg(e, "--overrides") for e in trains)  # still there, overridden by the later key
 
 
-def test_augment_set_empty_leaves_the_colour_augmentation_out_of_every_fine_tuning_stage(tmp_path: Path) -> None:
-    runs = str(tmp_path / "runs")
-    default = [e for e in run_with_fake(tmp_path, "exp_shell_game_budget.sh", runs, "0", "1", "5") if e["command"] == "train"]
-    finetunes = [e for e in default if e["out"] != "b1_t1"]  # b1 (from scratch) never augmented
-    assert finetunes and all("--augment" in e["args"] for e in finetunes)
-    (tmp_path / "b").mkdir()
-    cached = [e for e in run_with_fake(tmp_path / "b", "exp_shell_game_budget.sh", str(tmp_path / "b/runs"), "0", "1", "5",
-                                       AUGMENT="", EXTRA="--freeze-vision --cache-vision") if e["command"] == "train"]
-    assert len(cached) == len(default)
-    assert all("--augment" not in e["args"] for e in cached)
-    assert all("--cache-vision" in e["args"] for e in cached if e["out"] != "b1_t1")
-
-
 @pytest.mark.parametrize("rounds,success,second", [("auto", "64.2", True), ("auto", "80.0", False), ("1", "10.0", False),
                                                    ("2", "100.0", True)])
 def test_shell_game_budget_second_dagger_round_when_the_first_driver_was_weak(tmp_path: Path, rounds: str, success: str,
