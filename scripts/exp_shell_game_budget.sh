@@ -30,7 +30,12 @@
 # two cores made T=5 3x slower still.
 # Resumes: a stage with a final checkpoint, a cell with its JSON and a finished recording are skipped. The laps
 # (seconds since the call started) go to $RUNS/budget_times.txt. Result: docs/results/shell_game_budget.md.
-# Usage: [ROUNDS=auto|N] [MAX_ROUNDS=2] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
+# FREEZE_FROM=STAGE (b2a, b2ax, b2ad, b2am, bw or bdg, which stands for every DAgger round): that stage and every
+# later one keep the vision tower they start from (train --freeze-vision; about 0.6x the time of a T=5 step);
+# CACHE_VISION=1 also computes each frame's tower output once and trains those stages without the colour augmentation
+# (--cache-vision --no-augment). Session 34: frozen from b2a, i.e. b1's tower, which never needed to see the ball, the
+# first DAgger round's driver (bw's T=5 model) completed 40 % of its episodes (unfrozen 80 %).
+# Usage: [ROUNDS=auto|N] [MAX_ROUNDS=2] [FREEZE_FROM=STAGE [CACHE_VISION=1]] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
 #   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5; 31: /work/runs24 4 1 3 5)
 set -euo pipefail
 RUNS=${1:-/work/runs20}
@@ -43,6 +48,23 @@ DS=$RUNS/sg_b240
 ROUNDS=${ROUNDS:-auto}  # DAgger rounds: a number, or auto (another one while the last one's driver was weak; see 3b)
 ROUND2_BELOW=${ROUND2_BELOW:-80}  # auto's threshold: the last driver's success rate in %, the issue's T=5 target
 MAX_ROUNDS=${MAX_ROUNDS:-2}  # auto's most rounds
+FREEZE_ORDER="b2a b2ax b2ad b2am bw bdg"  # the fine-tuning stages in the order they run
+# stage_rank STAGE: STAGE's place in FREEZE_ORDER (bdg2, bdg3, ..: bdg's)
+stage_rank() {
+  local i=0 s
+  for s in $FREEZE_ORDER; do
+    if [ "$s" = "$(echo "$1" | sed 's/[0-9]*$//')" ]; then echo $i; return 0; fi
+    i=$((i + 1))
+  done
+  echo "unknown stage '$1': FREEZE_FROM takes one of $FREEZE_ORDER" >&2
+  return 2
+}
+[ -z "${FREEZE_FROM:-}" ] || stage_rank "$FREEZE_FROM" > /dev/null || exit 2
+# frozen_flags STAGE: the train flags that keep STAGE's vision tower as it starts (FREEZE_FROM), or none
+frozen_flags() {
+  [ -n "${FREEZE_FROM:-}" ] && [ "$(stage_rank "$1")" -ge "$(stage_rank "$FREEZE_FROM")" ] || return 0
+  if [ "${CACHE_VISION:-0}" = 1 ]; then echo "--freeze-vision --cache-vision --no-augment"; else echo "--freeze-vision"; fi
+}
 mkdir -p "$RUNS"
 . "$HERE/shell_game_common.sh"  # MODEL, PY, json_get, finetune() and dagger_round()
 TIMES=$RUNS/budget_times.txt
@@ -93,18 +115,20 @@ finished() {
 before_dagger() {
   local T=$1
   finetune "$RUNS/b2a_t$T$SFX" "$B1/final" "$DS" 300 20 9:15:60 10 150 --interval random --mask sample --lr 1e-3 \
-      --warmup 20 $(thread_flags "$T")
+      --warmup 20 $(thread_flags "$T") $(frozen_flags b2a)
   finetune "$RUNS/b2ax_t$T$SFX" "$RUNS/b2a_t$T$SFX/final" "$DS" 400 20 9:15:60 10 200 --lr 1e-3 --min-lr-ratio 0.5 \
-      $(thread_flags "$T")
+      $(thread_flags "$T") $(frozen_flags b2ax)
   finetune "$RUNS/b2ad_t$T$SFX" "$RUNS/b2ax_t$T$SFX/final" "$DS" 250 20 9:15:100000 10 1000 --batch-size 64 --lr 1e-3 \
-      --warmup 5 --min-lr-ratio 1.0 $(thread_flags "$T")
-  finetune "$RUNS/b2am_t$T$SFX" "$RUNS/b2ad_t$T$SFX/final" "$DS" 200 4 9:15:20 10 100 $(thread_flags "$T")
+      --warmup 5 --min-lr-ratio 1.0 $(thread_flags "$T") $(frozen_flags b2ad)
+  finetune "$RUNS/b2am_t$T$SFX" "$RUNS/b2ad_t$T$SFX/final" "$DS" 200 4 9:15:20 10 100 $(thread_flags "$T") \
+      $(frozen_flags b2am)
   finetune "$RUNS/bw_t$T$SFX" "$RUNS/b2am_t$T$SFX/final" "$DS" 600 $BW_ALPHA $BW_FOCUS 10 300 --delta $BW_DELTA \
-      $(thread_flags "$T")
+      $(thread_flags "$T") $(frozen_flags bw)
 }
 after_dagger() {  # STAGE FROM DATA T: a DAgger stage for one T, 600 steps from FROM's model on DATA
   local stage=$1 from=$2 data=$3 T=$4
-  finetune "$RUNS/${stage}_t$T$SFX" "$RUNS/${from}_t$T$SFX/final" "$data" 600 2 9:15:3 10 300 --delta 7 $(thread_flags "$T")
+  finetune "$RUNS/${stage}_t$T$SFX" "$RUNS/${from}_t$T$SFX/final" "$data" 600 2 9:15:3 10 300 --delta 7 $(thread_flags "$T") \
+      $(frozen_flags "$stage")
 }
 # dagger_phase STAGE FROM FROM_DATA FIRST_SEED LAP_SFX: one DAgger round, 120 episodes driven by FROM's T=5 model
 # (seeds FIRST_SEED..) added to a copy of FROM_DATA as sg_STAGE, then STAGE for every T from FROM; laps

@@ -324,8 +324,8 @@ def parse_args(argv: list[str]) -> TrainConfig:
     fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
     for name, f in fields.items():
         flag = "--" + name.replace("_", "-")
-        if f.type in ("bool", bool):
-            ap.add_argument(flag, action="store_true")
+        if f.type in ("bool", bool):  # --x / --no-x: a later flag wins, so a script's extra flags can turn one off
+            ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
         else:
             kind = {"int": int, "float": float}.get(str(f.type), str)
             required = f.default is dataclasses.MISSING

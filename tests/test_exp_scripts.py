@@ -50,6 +50,12 @@ def outs(entries: list[dict], command: str) -> set[str]:
     return {e["out"] for e in entries if e["command"] == command}
 
 
+def last_of(args: list[str], *names: str) -> str | None:
+    """Which of the flags ``names`` comes last in ``args`` (None when none does)."""
+    given = [a for a in args if a in names]
+    return given[-1] if given else None
+
+
 def arg(entry: dict, name: str) -> str | None:
     """The last value of flag ``name`` in the logged command (None when it has none)."""
     return flag(entry["args"], name)
@@ -412,6 +418,25 @@ def test_model_extra_appends_to_every_stages_model_overrides(tmp_path: Path) -> 
     trains = [e for e in log if e["command"] == "train"]
     assert trains and all(arg(e, "--overrides").endswith("," + extra) for e in trains)
     assert all("max_prompt_len=56" in arg(e, "--overrides") for e in trains)  # still there, overridden by the later key
+
+
+@pytest.mark.parametrize("cache", [False, True])
+def test_freeze_from_keeps_the_tower_from_that_stage_on_and_cache_vision_drops_the_augmentation(tmp_path: Path,
+                                                                                              cache: bool) -> None:
+    env = {"FREEZE_FROM": "b2am", "ROUNDS": "2", **({"CACHE_VISION": "1"} if cache else {})}
+    trains = [e for e in run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(tmp_path / "runs"), "0", "1", "5", **env)
+              if e["command"] == "train"]
+    frozen = {e["out"] for e in trains if "--freeze-vision" in e["args"]}
+    assert frozen == {f"{s}_t{t}" for s in ("b2am", "bw", "bdg", "bdg2") for t in (1, 5)}
+    for e in trains:
+        on = e["out"] in frozen
+        assert ("--cache-vision" in e["args"]) == (cache and on)
+        # argparse keeps the last of --augment / --no-augment: the cached stages train without it
+        assert last_of(e["args"], "--augment", "--no-augment") == (None if e["out"] == "b1_t1" else
+                                                                  "--no-augment" if cache and on else "--augment")
+    with pytest.raises(subprocess.CalledProcessError) as err:
+        run_under_fake(tmp_path, "exp_shell_game_budget.sh", str(tmp_path / "runs2"), "0", "1", FREEZE_FROM="b3")
+    assert "FREEZE_FROM takes one of b2a b2ax b2ad b2am bw bdg" in err.value.stderr
 
 
 @pytest.mark.parametrize("rounds,success,second", [("auto", "64.2", True), ("auto", "80.0", False), ("1", "10.0", False),
