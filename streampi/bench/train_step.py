@@ -4,8 +4,8 @@ One step as ``streampi train`` runs it (flow-matching loss forward, backward, gr
 random batch of the real shapes, against the vision tower alone (forward + backward on the same images). The
 difference is the backbone, the action expert and the optimizer. Batch building is not included: training reads
 decoded frames from the local frame cache. The questions it answers: how much does a stage save that freezes the
-vision tower (``train --freeze-vision``, also timed here), and how much would one that also cached the tower's
-features (about the difference)? Default model: the shell game recipes' (``MODEL`` in ``scripts/shell_game_common.sh``).
+vision tower (``train --freeze-vision``), and one that also caches the tower's outputs (``--cache-vision``)? Both
+are timed too. Default model: the shell game recipes' (``MODEL`` in ``scripts/shell_game_common.sh``).
 """
 from __future__ import annotations
 
@@ -79,9 +79,16 @@ def measure(preset_name: str, overrides: str, frames: int, batch_size: int, step
     model.vision.requires_grad_(False)
     optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
     frozen = _median_ms(full_step, steps)
+    # train --cache-vision: the batch carries the tower's outputs (streampi.data.towercache), the tower does not run
+    with torch.no_grad():
+        features = model.vision(views).unflatten(0, batch["images"].shape[:3])  # (B, T, V, P, Dv)
+    del batch["images"]
+    batch["vision_features"] = features
+    cached = _median_ms(full_step, steps)
     return {"frames": frames, "batch_size": batch_size, "steps": steps, "unit_len": config.unit_len,
             "params": sum(p.numel() for p in model.parameters()), "step_ms": full, "vision_fwd_bwd_ms": vision,
-            "vision_share": vision / full, "rest_ms": full - vision, "frozen_vision_step_ms": frozen}
+            "vision_share": vision / full, "rest_ms": full - vision, "frozen_vision_step_ms": frozen,
+            "cached_vision_step_ms": cached}
 
 
 def main(argv: list[str]) -> int:
@@ -99,10 +106,11 @@ def main(argv: list[str]) -> int:
     load_before = os.getloadavg()[0]
     results = [measure(args.preset, overrides, int(t), args.batch_size, args.steps) for t in args.frames.split(",")]
     rows = [[r["frames"], r["batch_size"], round(r["step_ms"], 1), round(r["vision_fwd_bwd_ms"], 1),
-             f"{100 * r['vision_share']:.0f} %", round(r["rest_ms"], 1), round(r["frozen_vision_step_ms"], 1)]
-            for r in results]
+             f"{100 * r['vision_share']:.0f} %", round(r["rest_ms"], 1), round(r["frozen_vision_step_ms"], 1),
+             round(r["cached_vision_step_ms"], 1)] for r in results]
     table = report.format_table(["T", "batch", "step ms (median)", "vision fwd+bwd ms", "vision share",
-                                 "rest ms (backbone, expert, AdamW)", "step ms, tower frozen"], rows)
+                                 "rest ms (backbone, expert, AdamW)", "step ms, tower frozen",
+                                 "step ms, tower outputs cached"], rows)
     load = (load_before, os.getloadavg()[0])
     table += (f"\n\n{results[0]['params']:,} parameters, {results[0]['unit_len']} tokens per unit; "
               f"torch threads {args.threads}; 1-min load average before/after: {load[0]:.1f} / {load[1]:.1f}")
