@@ -18,6 +18,7 @@ the policy itself reaches, each labelled with what the expert would do there.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
@@ -63,6 +64,15 @@ class RolloutResult:
     table_lifts: int = 0  # knots the executor raised out of the table (RolloutConfig.table_lift)
 
 
+@functools.lru_cache(maxsize=1)
+def _collision_checker():
+    """The executor's collision checker, loaded once per process: building it from the URDF costs about 50 ms, which
+    every episode paid before (it holds no state between calls)."""
+    from robot.executor.kin import TwoArmChecker
+
+    return TwoArmChecker()
+
+
 def perturbation_scale(cfg: RolloutConfig) -> np.ndarray:
     """(14,) std of the executed offset: ``perturb_std`` on arm joints, ``perturb_gripper_std`` on grippers."""
     scale = np.full(len(_LOWER), cfg.perturb_std)
@@ -91,7 +101,8 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
         from robot.executor import ChunkExecutor
         from robot.executor.config import ExecutorConfig
 
-        executor = ChunkExecutor(ExecutorConfig(control_hz=cfg.control_hz, lookahead=cfg.lookahead, table_lift=cfg.table_lift))
+        executor = ChunkExecutor(ExecutorConfig(control_hz=cfg.control_hz, lookahead=cfg.lookahead, table_lift=cfg.table_lift),
+                                 kinematics=_collision_checker())
         executor.tick(sim.time, sim.joint_state())
     result = RolloutResult(success=False, frames=0)
     if record:
