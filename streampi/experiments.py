@@ -268,6 +268,50 @@ def chain_offsets(configs: dict[Path, dict]) -> dict[Path, int]:
     return offsets
 
 
+def seed_outcomes(result: dict) -> str | None:
+    """An eval JSON's per-episode successes as "0110...", in seed order; None where it lacks some episode's."""
+    detail = result.get("episodes_detail") or []
+    if len(detail) != result["episodes"] or not all("seed" in e and "success" in e for e in detail):
+        return None
+    return "".join("1" if e["success"] else "0" for e in sorted(detail, key=lambda e: e["seed"]))
+
+
+def load_cell(spec: str) -> dict:
+    """A cell with per-seed outcomes, as a results page stores it: from an eval JSON (``streampi eval --out``), or
+    ``PAGE.json#LABEL`` for the cell of a committed page whose label starts with LABEL (e.g.
+    ``docs/results/shell_game_budget_compact.json#bdg_t5: train T=5`` ; a label prefix must pick exactly one)."""
+    path, _, label = spec.partition("#")
+    data = json.loads(Path(path).read_text())
+    if not label:
+        outcomes = seed_outcomes(data)
+        if outcomes is None:
+            raise SystemExit(f"paired: {path} has no per-episode outcomes")
+        try:
+            name = _label(data)
+        except OSError:  # its checkpoint is gone (a run directory cleaned up): the run's name is label enough
+            name = f"{Path(data['config']['checkpoint']).parent.name}: eval T={data['config']['frames']}"
+        return {"label": name, "successes": data["successes"], "episodes": data["episodes"],
+                "seeds": [data["config"]["seed"], data["config"]["seed"] + data["episodes"] - 1], "outcomes": outcomes}
+    found = [c for c in data.get("cells", []) if c["label"].startswith(label)]
+    if len(found) != 1:
+        raise SystemExit(f"paired: {len(found)} cells of {path} have a label starting with {label!r} (need one)")
+    if "outcomes" not in found[0]:
+        raise SystemExit(f"paired: the cell {found[0]['label']!r} of {path} has no per-episode outcomes")
+    return found[0]
+
+
+def compare_cells(a: dict, b: dict) -> dict:
+    """Two cells on the same evaluation seeds: their rates, the episodes each won that the other lost, and the
+    two-sided sign test's p on those (the pairs that agree say nothing about which policy is better)."""
+    from streampi.main_table import paired, sign_test_p
+
+    if a.get("seeds") != b.get("seeds"):
+        raise SystemExit(f"paired: the cells ran on different seeds ({a.get('seeds')} and {b.get('seeds')})")
+    wins, losses = paired(a, b)
+    return {"a": a["label"], "b": b["label"], "a_successes": a["successes"], "b_successes": b["successes"],
+            "episodes": a["episodes"], "a_won": wins, "b_won": losses, "sign_test_p": float(f"{sign_test_p(wins, losses):.4g}")}
+
+
 def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = "", out_dir: Path = RESULTS_DIR,
            keep: Path | None = None) -> Path:
     """One results page from eval JSONs and training logs; ``keep``: a committed results file whose cells
@@ -285,10 +329,9 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
         label = _label(r)
         per_swap = [f"{100 * r['by_swaps'][k]['rate']:.0f} % ({r['by_swaps'][k]['episodes']})" if k in r["by_swaps"] else "–" for k in swap_keys]
         outcome, outcome_fields = outcome_text(r)
-        detail = r.get("episodes_detail") or []
-        if len(detail) == r["episodes"] and all("seed" in e and "success" in e for e in detail):
-            # per-seed outcomes in seed order, so that cells on the same seeds can be paired (main_table.paired)
-            outcome_fields["outcomes"] = "".join("1" if e["success"] else "0" for e in sorted(detail, key=lambda e: e["seed"]))
+        outcomes = seed_outcomes(r)
+        if outcomes is not None:  # so that cells on the same seeds can be paired (main_table.paired)
+            outcome_fields["outcomes"] = outcomes
         rows.append([label, f"{r['successes']}/{r['episodes']}", f"{100 * r['success_rate']:.1f} %", f"{100 * lo:.0f}–{100 * hi:.0f} %", *per_swap,
                      outcome, f"{1000 * r['mean_policy_step_s']:.0f} ms"])
         cells.append({"label": label, "command": r.get("command"), "successes": r["successes"], "episodes": r["episodes"],
@@ -680,7 +723,18 @@ def main(argv: list[str] | None = None) -> int:
     ds = sub.add_parser("driver-success", help="how often a DAgger round's driver completed the episodes it drove")
     ds.add_argument("--dataset", required=True)
     ds.add_argument("--driver", required=True, help="the checkpoint path, as the recorder stored it")
+    pr = sub.add_parser("paired", help="two cells on the same evaluation seeds, episode by episode (sign test)")
+    pr.add_argument("a", help="an eval JSON, or PAGE.json#LABEL: a committed page's cell whose label starts with LABEL")
+    pr.add_argument("b", nargs="+", help="one or more cells to hold against a, in the same forms")
     args = ap.parse_args(argv)
+    if args.cmd == "paired":
+        a = load_cell(args.a)
+        rows = [{"a_from": args.a, "b_from": spec, **compare_cells(a, load_cell(spec))} for spec in args.b]
+        print(json.dumps(rows, indent=1))
+        print(format_table(["a", "b", "a succeeded", "b succeeded", "a won : b won", "sign test p"],
+                           [[r["a_from"], r["b_from"], f"{r['a_successes']}/{r['episodes']}", f"{r['b_successes']}/{r['episodes']}",
+                             f"{r['a_won']} : {r['b_won']}", f"{r['sign_test_p']:.2g}"] for r in rows]))
+        return 0
     if args.cmd == "driver-success":
         print(json.dumps(driver_success(args.dataset, args.driver)))
         return 0

@@ -180,3 +180,40 @@ def test_chain_offsets_start_each_stage_where_its_init_ended():
     }.items()}
     assert {p.parent.name: o for p, o in chain_offsets(logs).items()} == \
         {"b1_t1": 0, "b2a_t5": 600, "bw_t5": 900, "bdg_t5": 1500, "other_t5": 0}
+
+
+def _seeded_eval(tmp_path, name: str, successes: str, seed: int = 100000):
+    """An eval JSON whose episodes say their seed and success (``successes``: "1" per success), shuffled."""
+    detail = [{"seed": seed + i, "success": c == "1"} for i, c in enumerate(successes)][::-1]  # any order
+    r = {"config": {"checkpoint": str(tmp_path / name / "final"), "frames": 5, "seed": seed},
+         "successes": successes.count("1"), "episodes": len(successes), "episodes_detail": detail}
+    p = tmp_path / f"{name}.json"
+    p.write_text(json.dumps(r))
+    return p
+
+
+def test_paired_compares_eval_files_and_committed_cells_episode_by_episode(tmp_path, capsys):
+    from streampi.experiments import main
+
+    a = _seeded_eval(tmp_path, "a_t5", "1111111100")  # its checkpoint is gone: the label falls back to the run's name
+    b = _seeded_eval(tmp_path, "b_t5", "0000001111")
+    page = tmp_path / "page.json"
+    page.write_text(json.dumps({"cells": [
+        {"label": "b_t5: train T=5", "successes": 4, "episodes": 10, "seeds": [100000, 100009], "outcomes": "0000001111"},
+        {"label": "b_t1: train T=1", "successes": 0, "episodes": 10, "seeds": [100000, 100009], "outcomes": "0" * 10},
+        {"label": "b_t1: train T=1, again", "successes": 0, "episodes": 10, "seeds": [100000, 100009]}]}))
+    assert main(["paired", str(a), str(b), f"{page}#b_t5"]) == 0
+    out = capsys.readouterr().out
+    rows = json.loads(out[: out.index("\n]") + 2])
+    # a won seeds 0-5 (6 episodes), b won seeds 8-9 (2); they agree on 6-7
+    for r in rows:
+        assert (r["a_won"], r["b_won"], r["a_successes"], r["b_successes"]) == (6, 2, 8, 4)
+        assert r["sign_test_p"] == pytest.approx(2 * (1 + 8 + 28) / 2 ** 8, rel=1e-3)  # two-sided, n = 8, k = 2
+    assert rows[0]["a"] == "a_t5: eval T=5" and rows[1]["b"] == "b_t5: train T=5"
+    assert "| 6 : 2 |" in out
+    with pytest.raises(SystemExit, match="2 cells .* starting with 'b_t1'"):  # a prefix must pick one cell
+        main(["paired", str(a), f"{page}#b_t1"])
+    with pytest.raises(SystemExit, match="no per-episode outcomes"):
+        main(["paired", str(a), f"{page}#b_t1: train T=1, again"])
+    with pytest.raises(SystemExit, match="different seeds"):  # other episodes: nothing to pair
+        main(["paired", str(a), str(_seeded_eval(tmp_path, "c_t5", "1" * 10, seed=300000))])
