@@ -34,7 +34,8 @@
 # later one keep the vision tower they start from (train --freeze-vision; about 0.6x the time of a T=5 step);
 # CACHE_VISION=1 also computes each frame's tower output once and trains those stages without the colour augmentation
 # (--cache-vision --no-augment). Session 34: frozen from b2a, i.e. b1's tower, which never needed to see the ball, the
-# first DAgger round's driver (bw's T=5 model) completed 40 % of its episodes (unfrozen 80 %).
+# first DAgger round's driver (bw's T=5 model) completed 40 % of its episodes (unfrozen 80 %). Session 36: frozen from
+# b2am (after the memory stage) with the compact prompt, seeds 0 / 3: T=5 95 / 97 % (docs/results/shell_game_budget_frozen.md).
 # Usage: [ROUNDS=auto|N] [MAX_ROUNDS=2] [FREEZE_FROM=STAGE [CACHE_VISION=1]] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
 #   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5; 31: /work/runs24 4 1 3 5)
 set -euo pipefail

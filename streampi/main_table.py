@@ -67,6 +67,14 @@ ROWS = (
         "min from nothing to their models (session 33). T=5 against the standard prompt's same seed on these "
         "episodes 1:14 / 1:0: two seeds cannot tell the shorter prompt from a weak draw",
         delta=7, trained=""),
+    Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am", "shell_game_budget_frozen",
+        {t: (f"bdg2_t{t}", f"bdg_t{t}_s3") for t in (1, 3, 5)},
+        "the compact-prompt row with FREEZE_FROM=b2am: b2am, bw and the DAgger rounds keep b2ad's vision tower "
+        "(train --freeze-vision); training seeds 0 / 3, 47.7 / 36.5 min from nothing to their models on a host "
+        "1.3-1.5x slower than session 33's (seed 0's first driver completed 69 %, so ROUNDS=auto ran a second round). "
+        "The frozen stages took 0.78 / 0.66x the time of the same stages unfrozen; T=5 against the unfrozen twins "
+        "20:5 / 0:3; before DAgger, bw T=5 63 / 73 % against 75 / 97 % (session 36)",
+        delta=7, trained=""),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
