@@ -75,6 +75,13 @@ ROWS = (
         "The frozen stages took 0.78 / 0.66x the time of the same stages unfrozen; T=5 against the unfrozen twins "
         "20:5 / 0:3; before DAgger, bw T=5 63 / 73 % against 75 / 97 % (session 36)",
         delta=7, trained=""),
+    Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am and cached", "shell_game_budget_cached",
+        {t: (f"bdg2_t{t}_s3",) for t in (1, 3, 5)},
+        "the row above with CACHE_VISION=1 (each frame's tower output computed once, no colour augmentation in the "
+        "frozen stages), training seed 3 only, its stages up to b2ad shared with the row above; its first driver "
+        "completed 77.5 %, so a second DAgger round ran; about 43 min from nothing; the cached stages took 0.85x the "
+        "frozen ones' time; T=5 against the frozen run 1:4 (session 36)",
+        delta=7, trained=""),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
