@@ -276,6 +276,11 @@ def seed_outcomes(result: dict) -> str | None:
     return "".join("1" if e["success"] else "0" for e in sorted(detail, key=lambda e: e["seed"]))
 
 
+def seed_range(result: dict) -> list[int]:
+    """An eval JSON's first and last evaluation seed (its episodes run on consecutive seeds)."""
+    return [result["config"]["seed"], result["config"]["seed"] + result["episodes"] - 1]
+
+
 def load_cell(spec: str) -> dict:
     """A cell with per-seed outcomes, as a results page stores it: from an eval JSON (``streampi eval --out``), or
     ``PAGE.json#LABEL`` for the cell of a committed page whose label starts with LABEL (e.g.
@@ -291,7 +296,7 @@ def load_cell(spec: str) -> dict:
         except OSError:  # its checkpoint is gone (a run directory cleaned up): the run's name is label enough
             name = f"{Path(data['config']['checkpoint']).parent.name}: eval T={data['config']['frames']}"
         return {"label": name, "successes": data["successes"], "episodes": data["episodes"],
-                "seeds": [data["config"]["seed"], data["config"]["seed"] + data["episodes"] - 1], "outcomes": outcomes}
+                "seeds": seed_range(data), "outcomes": outcomes}
     found = [c for c in data.get("cells", []) if c["label"].startswith(label)]
     if len(found) != 1:
         raise SystemExit(f"paired: {len(found)} cells of {path} have a label starting with {label!r} (need one)")
@@ -336,7 +341,7 @@ def report(name: str, evals: list[Path], train_logs: list[Path], notes: str = ""
                      outcome, f"{1000 * r['mean_policy_step_s']:.0f} ms"])
         cells.append({"label": label, "command": r.get("command"), "successes": r["successes"], "episodes": r["episodes"],
                       "success_rate": r["success_rate"], "wilson95": r["wilson95"], "by_swaps": r["by_swaps"],
-                      "seeds": [r["config"]["seed"], r["config"]["seed"] + r["episodes"] - 1], "wall_s": r["wall_s"],
+                      "seeds": seed_range(r), "wall_s": r["wall_s"],
                       **outcome_fields})
     headers = ["model", "success", "rate", "95 % Wilson", *[f"{k} swaps" for k in swap_keys], "outcome", "policy step"]
     kept_train: list[dict] = []

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from streampi.data.batches import images_to_model
 from streampi.data.framecache import FrameCache
 
 
@@ -30,8 +31,6 @@ class TowerCache:
 
     @torch.no_grad()
     def gather(self, frames: np.ndarray) -> torch.Tensor:
-        from streampi.data.batches import images_to_model
-
         if any(p.requires_grad for p in self.tower.parameters()):
             raise RuntimeError("the tower cache needs a frozen tower (train --freeze-vision): this one still trains")
         todo = np.unique(frames)
