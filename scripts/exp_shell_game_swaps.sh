@@ -17,7 +17,12 @@
 # A swap takes frames 12-19; history frames 7 apart hold one of its in-between frames 13-18 unless the target is
 # frame 19 or 26 (the policy, called every 7 frames from frame 0, decides at 21: window 21, 14, 7, 0, 0), and a T=5
 # window (28 frames) still reaches the cue (frames <= 10) there.
-# Usage: [DECIDE=1 [ROUND2=1]] scripts/exp_shell_game_swaps.sh [run5_dir] [run6_dir] [seed] [T...]   (session 27: /work/runs13 /work/runs17 2 1 5)
+# FROM=STAGE (default w7dg, run 5's last stage) starts from another run's models STAGE_t<T> and its data sg_STAGE
+# instead, e.g. FROM=bdg for a budget run (exp_shell_game_budget.sh: its first DAgger round's models and 360 episodes;
+# session 37 on /work/runs29, training seed 3, the vision tower frozen from b2am there; here nothing is frozen).
+# MODEL_EXTRA must be the one that run trained with (its prompt's tokenizer).
+# Usage: [FROM=STAGE] [DECIDE=1 [ROUND2=1]] scripts/exp_shell_game_swaps.sh [run5_dir] [run6_dir] [seed] [T...]
+#   (session 27: /work/runs13 /work/runs17 2 1 5; session 37: FROM=bdg, /work/runs29 /work/runs32 3 1 5)
 set -euo pipefail
 RUNS5=${1:-/work/runs5}
 RUNS=${2:-/work/runs17}
@@ -29,10 +34,11 @@ EPISODES=${EPISODES:-240}
 STEPS=${STEPS:-600}
 mkdir -p "$RUNS"
 . "$(dirname "$0")/shell_game_common.sh"  # MODEL, PY, finetune() and dagger_round()
+FROM=${FROM:-w7dg}
 DS=$RUNS/sg_sw1$SFX
-dagger_round "$DS" "$RUNS5/sg_w7dg$SFX" "$RUNS5/w7dg_t5$SFX/final" $((8000 + 500 * SEED)) "$EPISODES" easy 7 "$RUNS/record_sw1$SFX.log"
+dagger_round "$DS" "$RUNS5/sg_$FROM$SFX" "$RUNS5/${FROM}_t5$SFX/final" $((8000 + 500 * SEED)) "$EPISODES" easy 7 "$RUNS/record_sw1$SFX.log"
 for T in $TS; do
-  finetune "$RUNS/sw1_t$T$SFX" "$RUNS5/w7dg_t$T$SFX/final" "$DS" "$STEPS" 2 9:26:3 10 300 --delta 7 &
+  finetune "$RUNS/sw1_t$T$SFX" "$RUNS5/${FROM}_t$T$SFX/final" "$DS" "$STEPS" 2 9:26:3 10 300 --delta 7 &
 done
 wait
 [ "${DECIDE:-0}" = 1 ] || exit 0

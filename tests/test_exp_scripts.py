@@ -317,6 +317,34 @@ def test_shell_game_swap_round_starts_from_run_5_and_adds_driven_swap_episodes(t
         assert os.path.relpath(arg(motor, "--init"), runs) == f"r6/sw1d_t{t}_s2/final" and arg(motor, "--where") is None
 
 
+def test_shell_game_swap_round_can_start_from_a_budget_runs_first_dagger_round(tmp_path: Path) -> None:
+    """FROM=bdg scripts/exp_shell_game_swaps.sh BUDGET_RUNS RUNS 3 1 5 (session 37): the swap episodes are driven by
+    the budget run's bdg T=5 model and appended to its 360 episodes, each T starts from its own bdg model, and the
+    report (FROM=bdg NAME=...) takes the bdg cells as the "before" and sw2's cells and logs after ROUND2=1."""
+    runs = tmp_path / "runs"
+    run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "3", "1", "5")
+    log = run_with_fake(tmp_path, "exp_shell_game_swaps.sh", str(runs), str(runs / "sw"), "3", "1", "5",
+                        FROM="bdg", DECIDE="1", ROUND2="1")
+    first, second = [e for e in log if e["command"] == "record"]
+    assert first["out"] == "sw/sg_sw1_s3" and os.path.relpath(arg(first, "--driver"), runs) == "bdg_t5_s3/final"
+    assert (arg(first, "--episodes"), arg(first, "--seed")) == (str(360 + 240), "9500")
+    assert os.path.relpath(arg(second, "--driver"), runs) == "sw/sw1m_t5_s3/final"
+    for t in (1, 5):
+        assert os.path.relpath(arg(by_out(log, f"sw/sw1_t{t}_s3"), "--init"), runs) == f"bdg_t{t}_s3/final"
+        assert os.path.relpath(arg(by_out(log, f"sw/sw2_t{t}_s3"), "--init"), runs) == f"sw/sw1m_t{t}_s3/final"
+    for stage, where in (("bdg", runs), ("sw1m", runs / "sw"), ("sw2", runs / "sw")):
+        run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(where), "100", "2", "t1", "t5s",
+                      STAGE=stage, SWAPS="easy", INTERVAL="7", SEED_SFX="_s3", SUFFIX="_i7")
+    (runs / "sw" / "notes_run6.md").write_text("notes")
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_run6.sh", str(runs), str(runs / "sw"), "3",
+                             FROM="bdg", NAME="shell_game_budget_swaps")
+    evals, logs = report_inputs(entry, runs)
+    assert evals == {f"{d}eval/{s}_s3_easy_{c}_i7.json" for d, s in (("", "bdg"), ("sw/", "sw1m"), ("sw/", "sw2"))
+                     for c in ("t1", "t5s")}
+    assert logs == {f"sw/{s}_t{t}_s3/train_log.jsonl" for s in ("sw1", "sw1d", "sw1m", "sw2") for t in (1, 5)}
+    assert arg(entry, "--name") == "shell_game_budget_swaps"
+
+
 def test_shell_game_eval_keeps_a_finished_cell_unless_told_to_rerun_it(tmp_path: Path) -> None:
     """exp_shell_game_eval.sh: a cell whose result JSON exists is not evaluated again (the committed results of a
     run must not be overwritten by a rerun of the script); SKIP_DONE=0 evaluates it anew."""
