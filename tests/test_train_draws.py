@@ -41,3 +41,22 @@ def test_color_jitter_is_one_draw_per_sample_and_stays_in_range():
     flat = torch.zeros(2, 3, 2, 3, 4, 4)
     j = color_jitter(flat, torch.Generator().manual_seed(1), 2, slice(None)).mean(dim=(-1, -2))  # (B, T, V, 3)
     assert float((j - j[:, :1, :1]).abs().max()) < 0.05
+
+
+def test_color_jitter_is_the_contrast_gain_brightness_and_noise_it_documents():
+    """The fused in-place arithmetic computes ((x - mean) * contrast + mean) * gain + bright + 0.03 * noise, clamped,
+    from the draws in this order: gain, brightness, contrast, then the pixel noise; rows pick one rank's samples."""
+    import torch
+
+    from streampi.data.batches import color_jitter
+
+    x = torch.rand(4, 2, 1, 3, 8, 8) * 2 - 1
+    for n, rows in ((4, slice(None)), (8, slice(4, 8))):
+        g = torch.Generator().manual_seed(7)
+        gain = (1 + 0.08 * (2 * torch.rand((n, 1, 1, 3, 1, 1), generator=g) - 1))[rows]
+        bright = (0.10 * (2 * torch.rand((n, 1, 1, 1, 1, 1), generator=g) - 1))[rows]
+        contrast = (1 + 0.15 * (2 * torch.rand((n, 1, 1, 1, 1, 1), generator=g) - 1))[rows]
+        mean = x.mean(dim=(-1, -2, -3), keepdim=True)
+        expected = (((x - mean) * contrast + mean) * gain + bright + 0.03 * torch.randn(x.shape, generator=g)).clamp(-1, 1)
+        got = color_jitter(x, torch.Generator().manual_seed(7), n, rows)
+        assert torch.allclose(got, expected, atol=1e-6)

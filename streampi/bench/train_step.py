@@ -2,10 +2,11 @@
 
 One step as ``streampi train`` runs it (flow-matching loss forward, backward, gradient clipping, AdamW) on a
 random batch of the real shapes, against the vision tower alone (forward + backward on the same images). The
-difference is the backbone, the action expert and the optimizer. Batch building is not included: training reads
-decoded frames from the local frame cache. The questions it answers: how much does a stage save that freezes the
-vision tower (``train --freeze-vision``), and one that also caches the tower's outputs (``--cache-vision``)? Both
-are timed too. Default model: the shell game recipes' (``MODEL`` in ``scripts/shell_game_common.sh``).
+difference is the backbone, the action expert and the optimizer. The batch's pixel work is timed on its own: turning
+the frame cache's uint8 frames into the model's floats, and the colour augmentation (``train --augment``), which
+every fine-tuning stage of the shell game recipes runs; the rest of batch building (indexing) takes well under a
+millisecond. The questions it answers: how much does a stage save that freezes the vision tower
+(``train --freeze-vision``), and one that also caches the tower's outputs (``--cache-vision``)? Both are timed too. Default model: the shell game recipes' (``MODEL`` in ``scripts/shell_game_common.sh``).
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 
 from streampi.bench import report
+from streampi.data.batches import color_jitter, images_to_model
 from streampi.model.batch import random_batch
 
 COMMON_SH = Path(__file__).resolve().parents[2] / "scripts" / "shell_game_common.sh"
@@ -85,10 +87,17 @@ def measure(preset_name: str, overrides: str, frames: int, batch_size: int, step
     del batch["images"]
     batch["vision_features"] = features
     cached = _median_ms(full_step, steps)
+    # the batch's pixels: the frame cache's (B, T, V, S, S, 3) uint8 frames to floats, then train --augment
+    size = config.vision.image_size
+    frames_u8 = torch.randint(0, 256, (*views.shape[:1], size, size, 3), generator=g, dtype=torch.uint8)
+    frames_u8 = frames_u8.unflatten(0, features.shape[:3]).numpy()  # (B, T, V, S, S, 3)
+    to_model = _median_ms(lambda: images_to_model(frames_u8, size), steps)
+    images = images_to_model(frames_u8, size)
+    jitter = _median_ms(lambda: color_jitter(images, g, batch_size, slice(None)), steps)
     return {"frames": frames, "batch_size": batch_size, "steps": steps, "unit_len": config.unit_len,
             "params": sum(p.numel() for p in model.parameters()), "step_ms": full, "vision_fwd_bwd_ms": vision,
             "vision_share": vision / full, "rest_ms": full - vision, "frozen_vision_step_ms": frozen,
-            "cached_vision_step_ms": cached}
+            "cached_vision_step_ms": cached, "images_to_model_ms": to_model, "color_jitter_ms": jitter}
 
 
 def main(argv: list[str]) -> int:
@@ -107,10 +116,12 @@ def main(argv: list[str]) -> int:
     results = [measure(args.preset, overrides, int(t), args.batch_size, args.steps) for t in args.frames.split(",")]
     rows = [[r["frames"], r["batch_size"], round(r["step_ms"], 1), round(r["vision_fwd_bwd_ms"], 1),
              f"{100 * r['vision_share']:.0f} %", round(r["rest_ms"], 1), round(r["frozen_vision_step_ms"], 1),
-             round(r["cached_vision_step_ms"], 1)] for r in results]
+             round(r["cached_vision_step_ms"], 1), round(r["images_to_model_ms"], 1), round(r["color_jitter_ms"], 1)]
+            for r in results]
     table = report.format_table(["T", "batch", "step ms (median)", "vision fwd+bwd ms", "vision share",
                                  "rest ms (backbone, expert, AdamW)", "step ms, tower frozen",
-                                 "step ms, tower outputs cached"], rows)
+                                 "step ms, tower outputs cached", "batch frames to floats ms",
+                                 "colour augmentation ms"], rows)
     load = (load_before, os.getloadavg()[0])
     table += (f"\n\n{results[0]['params']:,} parameters, {results[0]['unit_len']} tokens per unit; "
               f"torch threads {args.threads}; 1-min load average before/after: {load[0]:.1f} / {load[1]:.1f}")

@@ -69,10 +69,13 @@ def color_jitter(images: torch.Tensor, g: torch.Generator, n: int, rows: slice) 
     gain = (1 + 0.08 * (2 * torch.rand(shape, generator=g) - 1))[rows]
     bright = (0.10 * (2 * torch.rand((n, 1, 1, 1, 1, 1), generator=g) - 1))[rows]
     contrast = (1 + 0.15 * (2 * torch.rand((n, 1, 1, 1, 1, 1), generator=g) - 1))[rows]
-    mean = images.mean(dim=(-1, -2, -3), keepdim=True)
-    out = (images - mean) * contrast + mean
-    out = out * gain + bright + 0.03 * torch.randn(out.shape, generator=g)
-    return out.clamp(-1.0, 1.0)
+    mean = images.mean(dim=(-1, -2, -3), keepdim=True)  # (B, T, V, 1, 1, 1)
+    # ((x - mean) * contrast + mean) * gain + bright as one scale and one shift per image and channel, and the rest
+    # in place: a T=5 batch's images are 4.4 M floats, and each temporary of that size cost about 10 ms here
+    scale = contrast * gain
+    shift = (1 - contrast) * gain * mean + bright
+    noise = torch.randn(images.shape, generator=g)
+    return noise.mul_(0.03).addcmul_(images, scale).add_(shift).clamp_(-1.0, 1.0)
 
 
 class BatchBuilder:
