@@ -155,6 +155,24 @@ def test_compact_byte_tokenizer_is_the_same_text_in_22_fewer_tokens_with_the_sam
         PromptBuilder(preset("tiny", tokenizer="bytes_compact"))
 
 
+def test_prompts_for_a_whole_episode_at_once_equal_the_prompts_one_by_one():
+    """PromptBuilder.many (what BatchBuilder tokenizes a dataset with) gives each row exactly what one call gives,
+    for both byte tokenizers, states out of [-1, 1] and shorter than state_dim included; its errors are the same."""
+    rng = np.random.default_rng(0)
+    states = rng.uniform(-1.3, 1.3, (40, 14))
+    states[0, :3] = [-1.0, 0.999, 1.0]
+    for cfg in (preset("tiny"), preset("tiny", tokenizer="bytes_compact", vocab_size=518, max_prompt_len=32)):
+        prompts = PromptBuilder(cfg)
+        tokens, valid = prompts.many("Find the Ball", states)
+        for i, s in enumerate(states):
+            t, v = prompts("Find the Ball", s)
+            assert np.array_equal(tokens[i], t) and np.array_equal(valid[i], v)
+        with pytest.raises(ValueError, match="max_prompt_len"):
+            prompts.many("x" * 200, states)
+        with pytest.raises(ValueError, match="NaN"):
+            prompts.many("x", np.full((2, 14), np.nan))
+
+
 def test_state_discretization_and_prompt_builder():
     bins = discretize_state(np.array([-1.0, -0.999, 0.0, 0.999, 1.0, 5.0]), dim=8)
     assert bins.tolist() == [0, 0, 128, 255, 255, 255, 128, 128]

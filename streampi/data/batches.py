@@ -105,9 +105,7 @@ class BatchBuilder:
         state = normalize(self.ds.state, norm_stats["state"])
         for ep in range(self.ds.num_episodes):
             a, b = self.ds.bounds[ep]
-            task = self.ds.task(ep)
-            for i in range(a, b):
-                tokens[i], valid[i] = prompts(task, state[i])
+            tokens[a:b], valid[a:b] = prompts.many(self.ds.task(ep), state[a:b])
         self.tokens, self.token_valid = torch.from_numpy(tokens), torch.from_numpy(valid)
         self._state_tokens = None  # (N, L) bool, built on the first build() that hides the state
         self._tokenizer = prompts.tokenizer

@@ -13,16 +13,23 @@ from .config import ModelConfig
 from .tokenizer import make_tokenizer
 
 
-def discretize_state(norm_state: np.ndarray, dim: int, bins: int = 256) -> np.ndarray:
-    """(D,) normalized state -> (dim,) int bins in 0..bins-1 (zero-padded to dim first)."""
-    s = np.asarray(norm_state, np.float32).reshape(-1)
-    if s.shape[0] > dim:
-        raise ValueError(f"state has {s.shape[0]} dims, the model takes at most {dim}")
+def discretize_states(norm_states: np.ndarray, dim: int, bins: int = 256) -> np.ndarray:
+    """(N, D) normalized states -> (N, dim) int bins in 0..bins-1 (zero-padded to dim first)."""
+    s = np.asarray(norm_states, np.float32)
+    if s.ndim != 2:
+        raise ValueError(f"states must be (N, D), got shape {s.shape}")
+    if s.shape[1] > dim:
+        raise ValueError(f"state has {s.shape[1]} dims, the model takes at most {dim}")
     if not np.all(np.isfinite(s)):
         raise ValueError("state contains NaN or inf")
-    s = np.concatenate([s, np.zeros(dim - s.shape[0], np.float32)])
+    s = np.pad(s, ((0, 0), (0, dim - s.shape[1])))
     edges = np.linspace(-1.0, 1.0, bins + 1)[:-1]
     return (np.digitize(np.clip(s, -1.0, 1.0), edges) - 1).astype(np.int64)
+
+
+def discretize_state(norm_state: np.ndarray, dim: int, bins: int = 256) -> np.ndarray:
+    """(D,) normalized state -> (dim,) int bins in 0..bins-1 (zero-padded to dim first)."""
+    return discretize_states(np.asarray(norm_state, np.float32).reshape(1, -1), dim, bins)[0]
 
 
 def state_token_mask(tokens: np.ndarray, tokenizer) -> np.ndarray:
@@ -49,13 +56,15 @@ class PromptBuilder:
         if self.tokenizer.vocab_size > config.vocab_size:
             raise ValueError(f"tokenizer vocab {self.tokenizer.vocab_size} > model vocab {config.vocab_size}")
 
+    def _check_length(self, instruction: str, n: int) -> None:
+        if n > self.config.max_prompt_len:
+            raise ValueError(f"prompt for instruction {instruction!r} is {n} tokens; the model's "
+                             f"max_prompt_len is {self.config.max_prompt_len} (shorten the instruction)")
+
     def ids(self, instruction: str, norm_state: np.ndarray) -> list[int]:
         bins = discretize_state(norm_state, self.config.state_dim, self.config.state_bins)
         ids = self.tokenizer.encode_prompt(clean_instruction(instruction), bins.tolist())
-        L = self.config.max_prompt_len
-        if len(ids) > L:
-            raise ValueError(f"prompt for instruction {instruction!r} is {len(ids)} tokens; the model's "
-                             f"max_prompt_len is {L} (shorten the instruction)")
+        self._check_length(instruction, len(ids))
         return ids
 
     def __call__(self, instruction: str, norm_state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -65,3 +74,20 @@ class PromptBuilder:
         tokens[: len(ids)] = ids
         valid = np.arange(L) < len(ids)
         return tokens, valid
+
+    def many(self, instruction: str, norm_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``self(instruction, s)`` for every row s of the (N, D) states, as (N, L) tokens and valid; in one go where
+        the tokenizer spells every state with the same number of symbols (``encode_prompts``), else row by row."""
+        encode = getattr(self.tokenizer, "encode_prompts", None)
+        if encode is None:
+            pairs = [self(instruction, s) for s in norm_states]
+            L = self.config.max_prompt_len
+            return (np.stack([t for t, _ in pairs]) if pairs else np.zeros((0, L), np.int64),
+                    np.stack([v for _, v in pairs]) if pairs else np.zeros((0, L), bool))
+        bins = discretize_states(norm_states, self.config.state_dim, self.config.state_bins)
+        ids = encode(clean_instruction(instruction), bins)  # (N, n)
+        n, L = ids.shape[1], self.config.max_prompt_len
+        self._check_length(instruction, n)
+        tokens = np.full((len(ids), L), self.tokenizer.pad_id, np.int64)
+        tokens[:, :n] = ids
+        return tokens, np.broadcast_to(np.arange(L) < n, tokens.shape).copy()

@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 PAD, BOS, EOS = 0, 1, 2
 
 
@@ -28,9 +30,25 @@ class ByteTokenizer:
     def encode(self, text: str) -> list[int]:
         return [b + self.byte_offset for b in text.encode("utf-8")]
 
+    def prompt_parts(self, task: str) -> tuple[list[int], list[int]]:
+        """The ids before and after the state's symbols: bos ``"Task: {task}, State: "`` and ``";\\nAction: "``."""
+        return [BOS, *self.encode(f"Task: {task}, State: ")], self.encode(";\nAction: ")
+
     def encode_prompt(self, task: str, bins: Sequence[int]) -> list[int]:
         """``"Task: {task}, State: {b0 b1 ...};\\nAction: "`` with one symbol per state bin, after bos."""
-        return [BOS, *self.encode(f"Task: {task}, State: "), *self.state_ids(bins), *self.encode(";\nAction: ")]
+        before, after = self.prompt_parts(task)
+        return [*before, *self.state_ids(bins), *after]
+
+    def encode_prompts(self, task: str, bins: np.ndarray) -> np.ndarray:
+        """``encode_prompt`` for many states of one task at once: (N, D) bins -> (N, len) ids. One symbol per bin
+        makes every row the same length; a dataset's 50 000 frames take milliseconds instead of seconds."""
+        b = np.asarray(bins, np.int64)
+        if b.size and (b.min() < 0 or b.max() > 255):
+            raise ValueError("state bins must lie in 0..255")
+        before, after = self.prompt_parts(task)
+        n = b.shape[0]
+        return np.concatenate([np.tile(np.array(before, np.int64), (n, 1)), b + self.bin_offset,
+                               np.tile(np.array(after, np.int64), (n, 1))], axis=1)
 
     def state_ids(self, bins: Sequence[int]) -> list[int]:
         if any(not 0 <= int(b) < 256 for b in bins):
@@ -64,8 +82,8 @@ class CompactByteTokenizer(ByteTokenizer):
     pieces = {TASK: "Task: ", STATE: ", State: ", ACTION: ";\nAction: "}
     vocab_size = 518
 
-    def encode_prompt(self, task: str, bins: Sequence[int]) -> list[int]:
-        return [BOS, self.TASK, *self.encode(task), self.STATE, *self.state_ids(bins), self.ACTION]
+    def prompt_parts(self, task: str) -> tuple[list[int], list[int]]:
+        return [BOS, self.TASK, *self.encode(task), self.STATE], [self.ACTION]
 
 
 class SentencePieceTokenizer:
