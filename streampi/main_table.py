@@ -68,12 +68,14 @@ ROWS = (
         "episodes 1:14 / 1:0: two seeds cannot tell the shorter prompt from a weak draw",
         delta=7, trained=""),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am", "shell_game_budget_frozen",
-        {t: (f"bdg2_t{t}", f"bdg_t{t}_s3") for t in (1, 3, 5)},
+        {t: (f"bdg2_t{t}", f"bdg_t{t}_s3", f"bdg2_t{t}_s1") for t in (1, 3, 5)},
         "the compact-prompt row with FREEZE_FROM=b2am: b2am, bw and the DAgger rounds keep b2ad's vision tower "
-        "(train --freeze-vision); training seeds 0 / 3, 47.7 / 36.5 min from nothing to their models on a host "
-        "1.3-1.5x slower than session 33's (seed 0's first driver completed 69 %, so ROUNDS=auto ran a second round). "
-        "The frozen stages took 0.78 / 0.66x the time of the same stages unfrozen; T=5 against the unfrozen twins "
-        "20:5 / 0:3; before DAgger, bw T=5 63 / 73 % against 75 / 97 % (session 36)",
+        "(train --freeze-vision); training seeds 0 / 3 / 1, 47.7 / 36.5 / 53.7 min from nothing to their models on "
+        "hosts 1.3-1.5x slower than session 33's (seed 1's beside my profiling; seeds 0 and 1's first drivers "
+        "completed 69 / 62.5 %, so ROUNDS=auto ran a second round). The frozen stages took 0.78 / 0.66x the time of "
+        "the same stages unfrozen; T=5 against the unfrozen twins 20:5 / 0:3; before DAgger, bw T=5 63 / 73 % "
+        "against 75 / 97 % (sessions 36-37). Seed 1's one-round bdg T=5 scores 97 %, its T=1 47 % (above the 40 % "
+        "bound; see the page)",
         delta=7, trained=""),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am and cached", "shell_game_budget_cached",
         {t: (f"bdg2_t{t}_s3",) for t in (1, 3, 5)},
