@@ -63,6 +63,7 @@ class EvalConfig:
     noise_scale: float = 1.0  # the flow's starting noise is N(0, noise_scale^2): 0 gives one deterministic chunk per input
     fixed_noise: bool = False  # one noise draw per episode, reused by every chunk
     hide_state: bool | None = None  # mask the prompt's state tokens; None: as the checkpoint was trained
+    hold_until_turn: bool = False  # the arms hold their start pose until the task lets the robot act (RolloutConfig)
 
 
 def trained_instruction(checkpoint: str) -> str | None:
@@ -113,7 +114,7 @@ def _run_one(seed: int) -> dict:
     env.seed = seed
     policy.reset(seed=seed)  # the flow-matching noise of this episode, whichever worker runs it
     rollout = RolloutConfig(max_frames=cfg.max_frames or env.max_steps, interval=cfg.interval, jitter=(3, 7) if cfg.jitter else None, executor=cfg.executor,
-                            table_lift=cfg.table_lift)
+                            table_lift=cfg.table_lift, hold_until_turn=cfg.hold_until_turn)
     keep_video = seed - cfg.seed < cfg.videos
     res = run_episode(env, policy.step, rollout, np.random.default_rng(seed), record=keep_video)
     out = {"seed": seed, "success": bool(res.success), "frames": res.frames, "rejected": res.rejected, "table_lifts": res.table_lifts,
@@ -187,6 +188,7 @@ def markdown(result: dict, command: str) -> str:
     noise = f", noise scale {c['noise_scale']:g}" if c.get("noise_scale", 1.0) != 1.0 else ""
     noise += ", one noise draw per episode" if c.get("fixed_noise") else ""
     noise += ", state hidden" if c.get("hide_state") else ""
+    noise += ", arms held until the robot's turn" if c.get("hold_until_turn") else ""
     lines = [
         f"# eval {c['task']}: {Path(c['checkpoint']).as_posix()}",
         "",
@@ -230,6 +232,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="scale of the flow's starting noise: 1 samples the learned distribution, 0 is deterministic")
     ap.add_argument("--fixed-noise", action="store_true", help="one noise draw per episode, reused by every chunk")
     ap.add_argument("--hide-state", action="store_true", help="mask the state tokens (default: only for a checkpoint trained without them)")
+    ap.add_argument("--hold-until-turn", action="store_true",
+                    help="the arms hold their start pose until the task lets the robot act (the shell game: from the "
+                         "release on); the policy is still called, and caches, every interval")
     args = ap.parse_args(argv)
     if not Path(args.checkpoint, "config.json").exists():
         print(f"streampi eval: {args.checkpoint} is not a checkpoint directory", file=sys.stderr)
@@ -240,7 +245,8 @@ def main(argv: list[str] | None = None) -> int:
                      options=tuple(sorted(args.option)), instruction=args.instruction, table_lift=args.table_lift,
                      videos=args.videos, video_dir=str(out) + "_videos" if args.videos else None,
                      noise_scale=args.noise_scale, fixed_noise=args.fixed_noise,
-                     hide_state=True if args.hide_state else trained_without_state(args.checkpoint))
+                     hide_state=True if args.hide_state else trained_without_state(args.checkpoint),
+                     hold_until_turn=args.hold_until_turn)
     result = evaluate(cfg, args.workers, progress=not args.no_progress)
     command = "streampi eval " + " ".join(argv)
     from streampi.bench.report import machine

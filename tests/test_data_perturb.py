@@ -54,3 +54,35 @@ def test_driver_moves_the_arms_and_the_expert_labels():
         assert not res.success
     finally:
         env.close()
+
+
+def test_hold_until_turn_keeps_the_arms_still_until_the_game_master_lets_go():
+    """hold_until_turn: a source that moves the arms at once is held at the start pose until the shell game's release
+    (frame 12 without swaps), then moves them; without it the arms move from the first frames. The source is called
+    every interval either way."""
+    import sim
+    from streampi.data.rollout import run_episode
+    from streampi.types import ActionChunk
+
+    q0 = ready_q14()
+    away = q0.copy()
+    away[1] += 0.3  # the left shoulder, well clear of every cup
+    env = sim.make("shell_game", seed=3, image_size=32, level="touch", swaps="none")
+    try:
+        calls = []
+
+        def reach(obs):
+            calls.append(round(obs.timestamp * 30))
+            return ActionChunk(actions=np.tile(away, (30, 1)).astype(np.float32), timestamp=obs.timestamp)
+
+        held = run_episode(env, reach, RolloutConfig(max_frames=24, interval=7, stop_on_success=False, hold_until_turn=True),
+                           record=True)
+        assert calls == [0, 7, 14, 21]
+        states = np.stack(held.states)
+        assert np.abs(states[:15] - q0).max() < 1e-3  # held through the chunks asked for at frames 0 and 7
+        assert np.abs(states[-1] - q0).max() > 0.05  # the chunk asked for at frame 14, after the release, moves them
+        free = np.stack(run_episode(env, reach, RolloutConfig(max_frames=12, interval=7, stop_on_success=False),
+                                    record=True).states)
+        assert np.abs(free[-1] - q0).max() > 0.05
+    finally:
+        env.close()

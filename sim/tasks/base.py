@@ -69,6 +69,11 @@ class TaskEnv:
     def expert(self) -> experts.Expert:
         raise NotImplementedError
 
+    def robot_turn(self) -> bool:
+        """May the robot act now? A task with a staged start (the shell game's game master) says no until it is
+        over; a rollout with ``hold_until_turn`` then keeps the arms at their start pose."""
+        return True
+
     # --- episode loop ------------------------------------------------------------------------
     @property
     def max_steps(self) -> int:

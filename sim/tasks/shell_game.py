@@ -166,6 +166,9 @@ class ShellGame(TaskEnv):
         t = self.sim.time
         return "cue" if t * FPS < COVERED_FRAME else "shuffle" if t < self.release - 1e-9 else "decide"
 
+    def robot_turn(self) -> bool:
+        return self.phase() == "decide"
+
     def cup_pos(self) -> np.ndarray:
         return np.stack([self.sim.body_pos(f"cup{i}") for i in range(3)])
 

@@ -199,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     add_table_lift_arg(ap)
     ap.add_argument("--driver", metavar="CHECKPOINT", default=None,
                     help="DAgger: this policy moves the arms, the expert's chunks are recorded as labels (episodes kept whatever the outcome)")
+    ap.add_argument("--hold-until-turn", action="store_true",
+                    help="the arms hold their start pose until the task lets the robot act (with --driver: the driver "
+                         "moves them only from then on; the expert never acts before it anyway)")
     ap.add_argument("--driver-frames", type=int, default=5)
     ap.add_argument("--driver-cache", default="sliding", choices=["sliding", "tumbling"])
     ap.add_argument("--codec", default="libsvtav1", choices=["libsvtav1", "libx264"])
@@ -208,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     options = dict(args.option)
     rollout = RolloutConfig(max_frames=0, interval=args.interval, executor=not args.no_executor, stop_on_success=False,
-                            perturb_std=args.perturb_std, perturb_gripper_std=args.perturb_gripper_std, table_lift=args.table_lift)
+                            perturb_std=args.perturb_std, perturb_gripper_std=args.perturb_gripper_std, table_lift=args.table_lift,
+                            hold_until_turn=args.hold_until_turn)
     summary = record(args.task, args.episodes, args.out, args.workers, args.seed, args.image_size, options, rollout,
                      args.codec, args.resume, args.instruction, crf=args.crf,
                      driver=DriverSpec(args.driver, args.driver_frames, args.driver_cache) if args.driver else None)

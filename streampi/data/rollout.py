@@ -15,6 +15,14 @@ pulling the arms back from poses it never commanded.
 A ``driver`` (DAgger-style, for recording): the arms execute the driver's chunks (a trained
 policy's) while the labels still come from ``source`` (the expert), so the data covers the states
 the policy itself reaches, each labelled with what the expert would do there.
+
+Holding until the robot's turn (``hold_until_turn``): while the task says it is not the robot's turn
+(``TaskEnv.robot_turn``: in the shell game, until the game master lets go), the arms hold their start pose
+whatever the source or driver asks; the source is still called every δ frames, so a streaming policy still
+caches those frames. Why: a policy that sees the ball may move the arms a little while it holds, differently for
+each cup, and a single-frame policy can then read the answer off its own pose after the ball is hidden (session 37:
+in DAgger episodes driven by T=5 models the arms' state at frames 6-14 told the cup in 54-61 % of episodes, chance
+33 %; in the expert's, 31-35 %).
 """
 from __future__ import annotations
 
@@ -50,6 +58,7 @@ class RolloutConfig:
     perturb_std: float = 0.0  # [rad] std of the executed offset per arm joint (0 = off); see the module doc
     perturb_gripper_std: float = 0.002  # [m] the same for each gripper (only with perturb_std > 0)
     perturb_corr: float = 0.8  # correlation of the offsets of successive chunks (AR(1): a slow drift)
+    hold_until_turn: bool = False  # the arms hold their start pose until env.robot_turn() (see the module doc)
 
 
 @dataclass
@@ -112,6 +121,7 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
     chunk_start = 0
     next_request = 0
     success_at: int | None = None
+    start_pose = np.asarray(obs.state, np.float32)  # (14,) what the arms hold until the robot's turn
     offset = np.zeros(len(_LOWER))  # (14,) executed minus labelled target (noise injection)
     scale = perturbation_scale(cfg) if cfg.perturb_std > 0 else None
     for f in range(cfg.max_frames):
@@ -122,6 +132,8 @@ def run_episode(env, source: ChunkSource, cfg: RolloutConfig, rng: np.random.Gen
             chunk_start = f
             clip_to_limits(chunk, cfg)
             executed = chunk if driver is None else clip_to_limits(driver(obs), cfg)
+            if cfg.hold_until_turn and not env.robot_turn():
+                executed = replace(executed, actions=np.tile(start_pose, (executed.horizon, 1)))
             if scale is not None:
                 rho = cfg.perturb_corr
                 offset = rho * offset + np.sqrt(1 - rho * rho) * scale * rng.standard_normal(len(scale))
