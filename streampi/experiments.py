@@ -33,6 +33,7 @@ def _label(r: dict) -> str:
     extra += ", causal inside a unit" if ckpt.get("model", {}).get("intra_unit") == "causal" else ""
     extra += _training_spacing(train, c)
     extra += ", state hidden" if c.get("hide_state") else ""
+    extra += ", arms held until the robot's turn" if c.get("hold_until_turn") else ""
     extra += ", seeded noise" if r.get("noise_seeding") == "per episode" else ""
     return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']} {spacing}{extra}"
 

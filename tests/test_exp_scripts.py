@@ -555,6 +555,10 @@ def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) 
     assert evals == {e["out"] + ".json" for e in made if e["command"] == "eval"} and len(evals) == 3 * 8 - 4 + 3
     assert logs == {e["out"] + "/train_log.jsonl" for e in made if e["command"] == "train"} and len(logs) == 2 * 19 + 3
     assert {p for p in evals if "bdg2_s1" in p} and {p for p in logs if "bdg2_t5_s1" in p}
+    # a cell evaluated with the arms held until the release (session 37: eval --hold-until-turn, <cell>_i7_hold)
+    (other / "eval" / "bdg2_s1_none_t1_i7_hold.json").write_text("{}")
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_budget.sh", str(runs), "0", str(other), "1")
+    assert "../other/eval/bdg2_s1_none_t1_i7_hold.json" in report_inputs(entry, runs)[0]
 
 
 def test_shell_game_budget_recipe_stops_when_a_stage_of_some_T_failed(tmp_path: Path) -> None:
