@@ -24,8 +24,10 @@ fixed delta = 5, span 20). A single frame (T=1) at decision time sees three iden
 cups: chance.
 
 Hidden-state hygiene: cups are identical and opaque, the ball does not collide with anything (it
-is a mocap marker the game master keeps under its cup, so it cannot push a cup), the arms hold
-the same pose whatever the answer, and the robot state carries nothing about it: the frames from
+is a mocap marker the game master keeps under its cup, so it cannot push a cup), the expert's arms
+hold the same pose whatever the answer (a learned policy's need not, unless the rollout holds them:
+``hold_until_turn``, with ``robot_turn`` true from the release on), and the robot state carries
+nothing about it: the frames from
 f 12 to the release are pixel-identical for every ball position under the same pair sequence
 (tests/test_sim_shell_game.py). The expert builds its plan only once ``phase == "decide"``.
 
