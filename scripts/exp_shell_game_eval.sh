@@ -3,7 +3,7 @@
 # Evaluation seeds 100000.. by default (recording used 0..119); touch level, swap set $SWAPS; the policy runs every
 # 5 frames, the ChunkExecutor at 200 Hz in between.
 # A cell that has its result JSON is kept (a finished result is never overwritten by accident): SKIP_DONE=0 reruns it.
-# Usage: [SKIP_DONE=0] scripts/exp_shell_game_eval.sh [run_dir] [episodes] [workers] [cells...]
+# Usage: [SKIP_DONE=0] [HOLD=1] scripts/exp_shell_game_eval.sh [run_dir] [episodes] [workers] [cells...]
 #   cells: t1 (T=1 model at T=1), t3 (T=3 model, sliding), t5s / t5t (T=5 model, sliding / tumbling cache),
 #          t5x1 / t5x3 / t5x8 / t5x10 (T=5 model run at T=1 / 3 / 8 / 10: cross-stream), t5j (T=5 sliding, interval jitter U{3..7});
 #          a cell name may carry a run tag after a colon (t5s:_causal evaluates s2b_causal_t5)
@@ -21,6 +21,7 @@ EVAL_SEED=${EVAL_SEED:-100000}  # first episode seed: 100000.. evaluation, 30000
 SUFFIX=${SUFFIX:-}  # appended to the result names, e.g. _i7 or _sel
 SEED_SFX=${SEED_SFX:-}  # training seed of the checkpoints: _s1 evaluates ${STAGE}_t<T>_s1
 SKIP_DONE=${SKIP_DONE:-1}  # a cell whose result JSON is already there is not run again; SKIP_DONE=0 reruns it
+HOLD=${HOLD:-0}  # 1: the arms hold their start pose until the release (eval --hold-until-turn), results named <cell>SUFFIX_hold
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 OPTS="--task shell_game --episodes $N --workers $W --option level=touch --option swaps=$SWAPS --no-progress --interval $INTERVAL --seed $EVAL_SEED"
 mkdir -p "$RUNS/eval"
@@ -40,6 +41,7 @@ for spec in $CELLS; do
     *) echo "unknown cell $cell" >&2; exit 2 ;;
   esac
   out="$RUNS/eval/${STAGE}${tag}${SEED_SFX}_${SWAPS}_${cell}${SUFFIX}"
+  if [ "$HOLD" = 1 ]; then out="${out}_hold"; args="$args --hold-until-turn"; fi
   [ "$SKIP_DONE" = 1 ] && [ -f "$out.json" ] && continue
   $PY -m streampi.cli eval $args $OPTS --out "$out"
 done

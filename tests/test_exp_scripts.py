@@ -359,6 +359,9 @@ def test_shell_game_eval_keeps_a_finished_cell_unless_told_to_rerun_it(tmp_path:
     assert run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs), *cells, **env) == []
     again = run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs), *cells, SKIP_DONE="0", **env)
     assert outs(again, "eval") == {"eval/bdg_none_t1_i7", "eval/bdg_none_t5s_i7"}
+    held = run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(runs), *cells, HOLD="1", **env)  # session 37
+    assert outs(held, "eval") == {"eval/bdg_none_t1_i7_hold", "eval/bdg_none_t5s_i7_hold"}
+    assert all("--hold-until-turn" in e["args"] for e in held)
 
 
 def test_shell_game_run6_report_collects_before_and_after_the_swap_round(tmp_path: Path) -> None:
