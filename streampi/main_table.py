@@ -35,6 +35,7 @@ class Row:
     # the cell's own fixed spacing ("" : that spacing): a cell trained otherwise is an ablation of the row
     trained: str = PAPER_SAMPLING
     not_run: str = "not run"  # what the table says while the results file is missing
+    held: bool = False  # its cells held the arms until the robot's turn (eval --hold-until-turn); others' did not
 
 
 # the hidden ball's runs from the longer stage A (STEPS_A2), two rows: the flow's own noise, and noise scale 0
@@ -77,6 +78,14 @@ ROWS = (
         "against 75 / 97 % (sessions 36-37). Seed 1's one-round bdg T=5 scores 97 %, its T=1 47 % (above the 40 % "
         "bound; see the page)",
         delta=7, trained=""),
+    Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am, arms held until the release",
+        "shell_game_budget_frozen", {t: (f"bdg2_t{t}", f"bdg_t{t}_s3", f"bdg2_t{t}_s1") for t in (1, 3, 5)},
+        "the row above's models evaluated with the arms held at their start pose until the game master's release "
+        "(eval --hold-until-turn; the policy still sees and caches those frames): free, a policy that sees the ball "
+        "shifts the arms a little per cup and can read the answer off its own pose later (in the T=5-driven DAgger "
+        "episodes the arms' state at frames 6-14 tells the cup in 54-61 %, chance 33 %). Held, T=1 is at chance on "
+        "every seed; T=5 against free 4:3 / 0:34 / 1:11 (session 37)",
+        delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am and cached", "shell_game_budget_cached",
         {t: (f"bdg2_t{t}_s3",) for t in (1, 3, 5)},
         "the row above with CACHE_VISION=1 (each frame's tower output computed once, no colour augmentation in the "
@@ -172,17 +181,21 @@ ROWS = (
 NOT_PLAIN = ("lift", "fixed noise", "causal inside a unit")
 
 
+HELD = "arms held until the robot's turn"  # the experiments report's label for an eval --hold-until-turn cell
+
+
 def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: float = 1.0,
-              trained: str = PAPER_SAMPLING) -> dict | None:
+              trained: str = PAPER_SAMPLING, held: bool = False) -> dict | None:
     """The first cell evaluating ``run`` at its own T on the table's seeds: plain (no jitter, no lift, a fresh
     noise draw per chunk at scale ``noise``: 1 is the flow's own), policy every ``delta`` frames, sliding unless T=1.
     An ablation's cells can share the run's name (its own run directory): one trained causal inside a unit, or with
-    other history sampling than ``trained`` (labels from before the report named it carry none), is not the table's."""
+    other history sampling than ``trained`` (labels from before the report named it carry none), is not the table's.
+    ``held``: only cells that held the arms until the robot's turn, else only cells that did not."""
     for c in cells:
         label = c["label"]
         if not label.startswith(f"{run}:") or f"→ eval T={frames} " not in label:
             continue
-        if any(marker in label for marker in NOT_PLAIN):
+        if any(marker in label for marker in NOT_PLAIN) or (HELD in label) != held:
             continue
         sampling = re.search(r", trained (δ[^,]*)", label)
         if sampling and sampling.group(1) != trained:
@@ -250,7 +263,7 @@ def build(results_dir: Path = RESULTS_DIR, rows: tuple[Row, ...] = ROWS) -> dict
         per_seed: dict[int, dict] = {}  # training seed index -> the stages behind its cells, each once
         whole: dict[int, bool] = {}  # ... and whether every one of their chains reached its first stage
         for frames, runs in row.runs.items():
-            found = [find_cell(cells, run, frames, row.delta, row.noise, row.trained) for run in runs]
+            found = [find_cell(cells, run, frames, row.delta, row.noise, row.trained, row.held) for run in runs]
             entry["by_T"][str(frames)] = [None if c is None else {"run": run, "successes": c["successes"], "episodes": c["episodes"],
                                                                   "wilson95": c["wilson95"], "seeds": c["seeds"],
                                                                   **({"outcomes": c["outcomes"]} if "outcomes" in c else {})}

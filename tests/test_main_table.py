@@ -34,6 +34,14 @@ def test_find_cell_takes_the_plain_cell_at_the_trained_T():
     assert find_cell(CELLS, "b_t5", 5, noise=0.5) is None and find_cell(CELLS, "b_t1", 1, noise=0.0) is None
 
 
+def test_find_cell_tells_cells_with_the_arms_held_from_the_others():
+    cells = [_cell("bdg_t1: train T=1, 600 steps → eval T=1 tumbling δ=7, arms held until the robot's turn, seeded noise", 31),
+             _cell("bdg_t1: train T=1, 600 steps → eval T=1 tumbling δ=7, seeded noise", 47)]
+    assert find_cell(cells, "bdg_t1", 1, delta=7)["successes"] == 47
+    assert find_cell(cells, "bdg_t1", 1, delta=7, held=True)["successes"] == 31
+    assert find_cell(cells[1:], "bdg_t1", 1, delta=7, held=True) is None
+
+
 def test_find_cell_leaves_out_cells_trained_with_another_sampling_than_the_rows():
     """A row's models trained with the paper's sampling (the default) or with the cell's fixed spacing (the shell
     game's row: trained=""): a cell whose label names another training sampling is an ablation."""
