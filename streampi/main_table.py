@@ -93,6 +93,13 @@ ROWS = (
         "completed 77.5 %, so a second DAgger round ran; about 43 min from nothing; the cached stages took 0.85x the "
         "frozen ones' time; T=5 against the frozen run 1:4 (session 36)",
         delta=7, trained=""),
+    Row("shell game, 0-1 swaps, from the frozen budget run's seed-3 model, arms held until the release",
+        "shell_game_budget_swaps", {1: ("sw2_t1_s3",), 5: ("sw2_t5_s3",)},
+        "run 6's swap round (scripts/exp_shell_game_swaps.sh FROM=bdg DECIDE=1 ROUND2=1) from the frozen-tower row's "
+        "seed-3 bdg models and 360 episodes: two DAgger rounds of 240 0-1 swap episodes, the decision stages between "
+        "them; 32 of the 100 episodes have no swap, 68 one (T=5 36/68, T=1 17/68). Free arms: T=5 57 %, T=1 40 % "
+        "(25:8); after the first round alone already 57 / 37 %. Training seed 3 only; T=3 not run (session 37)",
+        delta=7, trained="", held=True),
     Row("rolling bottle", "rolling_bottle", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},
         "front camera, δ=5"),
     Row("rolling ball", "rolling_ball", {1: ("b_t1", "b_t1_s1"), 3: ("b_t3", "b_t3_s1"), 5: ("b_t5", "b_t5_s1")},

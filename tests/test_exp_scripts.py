@@ -336,11 +336,12 @@ def test_shell_game_swap_round_can_start_from_a_budget_runs_first_dagger_round(t
         run_with_fake(tmp_path, "exp_shell_game_eval.sh", str(where), "100", "2", "t1", "t5s",
                       STAGE=stage, SWAPS="easy", INTERVAL="7", SEED_SFX="_s3", SUFFIX="_i7")
     (runs / "sw" / "notes_run6.md").write_text("notes")
+    (runs / "sw" / "eval" / "sw2_s3_easy_t5s_i7_hold.json").write_text("{}")  # a cell with the arms held (HOLD=1)
     (entry,) = run_with_fake(tmp_path, "report_shell_game_run6.sh", str(runs), str(runs / "sw"), "3",
                              FROM="bdg", NAME="shell_game_budget_swaps")
     evals, logs = report_inputs(entry, runs)
     assert evals == {f"{d}eval/{s}_s3_easy_{c}_i7.json" for d, s in (("", "bdg"), ("sw/", "sw1m"), ("sw/", "sw2"))
-                     for c in ("t1", "t5s")}
+                     for c in ("t1", "t5s")} | {"sw/eval/sw2_s3_easy_t5s_i7_hold.json"}
     assert logs == {f"sw/{s}_t{t}_s3/train_log.jsonl" for s in ("sw1", "sw1d", "sw1m", "sw2") for t in (1, 5)}
     assert arg(entry, "--name") == "shell_game_budget_swaps"
 
