@@ -19,6 +19,9 @@ from streampi.bench.report import RESULTS_DIR, format_table, machine
 from streampi.probes import fixed_interval_indices, image_sensitivity, open_loop_aim
 
 
+HELD = "arms held until the robot's turn"  # a label's mark for a cell that ran eval --hold-until-turn
+
+
 def _label(r: dict) -> str:
     c = r["config"]
     ckpt = json.loads((Path(c["checkpoint"]) / "config.json").read_text())
@@ -33,7 +36,7 @@ def _label(r: dict) -> str:
     extra += ", causal inside a unit" if ckpt.get("model", {}).get("intra_unit") == "causal" else ""
     extra += _training_spacing(train, c)
     extra += ", state hidden" if c.get("hide_state") else ""
-    extra += ", arms held until the robot's turn" if c.get("hold_until_turn") else ""
+    extra += f", {HELD}" if c.get("hold_until_turn") else ""
     extra += ", seeded noise" if r.get("noise_seeding") == "per episode" else ""
     return f"{run}: train T={train.get('frames', '?')}, {train.get('steps', '?')} steps → eval T={c['frames']} {c['cache']} {spacing}{extra}"
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from streampi.bench.report import RESULTS_DIR, format_table
 from streampi.evaluate import EVAL_SEED0
+from streampi.experiments import HELD
 
 
 PAPER_SAMPLING = "δ~U{3..7} + masking"  # the last stage's history sampling of the exp_main_table.sh recipe (stage B)
@@ -186,9 +187,6 @@ ROWS = (
 # what the experiments report adds to a label for a cell that is not the table's: the executor's table lift, one
 # noise draw reused, an ablation trained causal inside each unit
 NOT_PLAIN = ("lift", "fixed noise", "causal inside a unit")
-
-
-HELD = "arms held until the robot's turn"  # the experiments report's label for an eval --hold-until-turn cell
 
 
 def find_cell(cells: list[dict], run: str, frames: int, delta: int = 5, noise: float = 1.0,

@@ -6,7 +6,8 @@ difference is the backbone, the action expert and the optimizer. The batch's pix
 the frame cache's uint8 frames into the model's floats, and the colour augmentation (``train --augment``), which
 every fine-tuning stage of the shell game recipes runs; the rest of batch building (indexing) takes well under a
 millisecond. The questions it answers: how much does a stage save that freezes the vision tower
-(``train --freeze-vision``), and one that also caches the tower's outputs (``--cache-vision``)? Both are timed too. Default model: the shell game recipes' (``MODEL`` in ``scripts/shell_game_common.sh``).
+(``train --freeze-vision``), and one that also caches the tower's outputs (``--cache-vision``)? Both are timed too.
+Default model: the shell game recipes' (``MODEL`` in ``scripts/shell_game_common.sh``).
 """
 from __future__ import annotations
 
