@@ -36,7 +36,11 @@
 # (--cache-vision --no-augment). Session 34: frozen from b2a, i.e. b1's tower, which never needed to see the ball, the
 # first DAgger round's driver (bw's T=5 model) completed 40 % of its episodes (unfrozen 80 %). Session 36: frozen from
 # b2am (after the memory stage) with the compact prompt, seeds 0 / 3: T=5 95 / 97 % (docs/results/shell_game_budget_frozen.md).
-# Usage: [ROUNDS=auto|N] [MAX_ROUNDS=2] [FREEZE_FROM=STAGE [CACHE_VISION=1]] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
+# HOLD=1 (session 37): the DAgger drivers move the arms only from the release on (record --hold-until-turn) and the
+# cells hold them too (eval --hold-until-turn, results <cell>_i7_hold): free, a policy that sees the ball drifts the
+# arms per cup and a single-frame model learns to read the answer off that pose. Use its own run directory: the
+# stages' names do not say it.
+# Usage: [ROUNDS=auto|N] [MAX_ROUNDS=2] [FREEZE_FROM=STAGE [CACHE_VISION=1]] [HOLD=1] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
 #   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5; 31: /work/runs24 4 1 3 5)
 set -euo pipefail
 RUNS=${1:-/work/runs20}

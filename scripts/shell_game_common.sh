@@ -49,7 +49,9 @@ stage_logs() {
 # dagger_round OUT FROM DRIVER FIRST_SEED EPISODES SWAPS INTERVAL LOG: one DAgger recording. FROM (a dataset) is copied
 # to OUT and EPISODES more episodes of swap set SWAPS (seeds FIRST_SEED..) are appended, driven by the T=5 checkpoint
 # DRIVER every INTERVAL frames and labelled by the expert; the recorder's output goes to LOG. OUT/.done marks a finished
-# round, which is skipped; a marker copied from FROM is dropped, so an interrupted round resumes instead.
+# round, which is skipped; a marker copied from FROM is dropped, so an interrupted round resumes instead. HOLD=1: the
+# driver moves the arms only from the release on (record --hold-until-turn), so the driven episodes never show the
+# answer-dependent poses a policy that sees the ball drifts into (session 37, rollout.py's module doc).
 dagger_round() {
   local out=$1 from=$2 driver=$3 seed=$4 added=$5 swaps=$6 interval=$7 log=$8
   [ -f "$out/.done" ] && return 0
@@ -58,6 +60,7 @@ dagger_round() {
   local total=$(( $(json_get "$from/meta/info.json" total_episodes) + added ))
   $PY -m streampi.cli record --task shell_game --episodes "$total" --out "$out" --workers 2 --seed "$seed" --resume \
       --option swaps="$swaps" --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \
-      --interval "$interval" --driver "$driver" --driver-frames 5 > "$log" 2>&1 && touch "$out/.done"
+      --interval "$interval" --driver "$driver" --driver-frames 5 $([ "${HOLD:-0}" = 1 ] && echo --hold-until-turn) \
+      > "$log" 2>&1 && touch "$out/.done"
 }
 

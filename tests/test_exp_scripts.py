@@ -532,6 +532,16 @@ def test_shell_game_budget_auto_runs_another_round_while_the_last_driver_was_wea
     assert not (runs / f"sg_bdg{rounds + 1}_s1").exists()
 
 
+def test_shell_game_budget_recipe_with_hold_holds_the_dagger_drivers_and_the_cells(tmp_path: Path) -> None:
+    """HOLD=1 exp_shell_game_budget.sh (session 37): every DAgger recording passes record --hold-until-turn, the
+    noisy demonstrations do not need it (the expert holds anyway), and every cell is evaluated held (<cell>_i7_hold)."""
+    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(tmp_path / "runs"), "0", "1", "5", HOLD="1")
+    demos, dagger = [e for e in log if e["command"] == "record"]
+    assert "--hold-until-turn" in dagger["args"] and "--hold-until-turn" not in demos["args"]
+    evals = [e for e in log if e["command"] == "eval"]
+    assert evals and all("--hold-until-turn" in e["args"] and e["out"].endswith("_i7_hold") for e in evals)
+
+
 def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) -> None:
     """report_shell_game_budget.sh RUNS 0: every cell the budget run evaluated and every stage's training log."""
     runs = tmp_path / "runs"
