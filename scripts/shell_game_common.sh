@@ -56,7 +56,9 @@ dagger_round() {
   local out=$1 from=$2 driver=$3 seed=$4 added=$5 swaps=$6 interval=$7 log=$8
   [ -f "$out/.done" ] && return 0
   [ -f "$driver/model.safetensors" ] || { echo "the DAgger round $out needs the T=5 model $driver" >&2; exit 1; }
-  [ -d "$out" ] || { cp -r "$from" "$out"; rm -f "$out/.done"; }
+  # -L: FROM may be a symlink to another run's dataset (a run that shares its first stages, session 36's runs30);
+  # cp -r would copy the link, and this round would append its episodes to that run's data
+  [ -d "$out" ] || { cp -rL "$from" "$out"; rm -f "$out/.done"; }
   local total=$(( $(json_get "$from/meta/info.json" total_episodes) + added ))
   $PY -m streampi.cli record --task shell_game --episodes "$total" --out "$out" --workers 2 --seed "$seed" --resume \
       --option swaps="$swaps" --option level=touch --instruction "find the ball" --codec libx264 --crf 0 \

@@ -542,6 +542,20 @@ def test_shell_game_budget_recipe_with_hold_holds_the_dagger_drivers_and_the_cel
     assert evals and all("--hold-until-turn" in e["args"] and e["out"].endswith("_i7_hold") for e in evals)
 
 
+def test_a_dagger_round_from_a_symlinked_dataset_copies_it_and_leaves_the_original_alone(tmp_path: Path) -> None:
+    """A budget run that shares its demonstrations with another run (sg_b240 a symlink, as session 36's runs30 did)
+    must record its DAgger round into a copy: copying the link appended the round to the other run's dataset."""
+    other = tmp_path / "other"
+    run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(other), "3", "1", "5")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / "sg_b240").symlink_to(other / "sg_b240")
+    log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "3", "1", "5")
+    (dagger,) = [e for e in log if e["command"] == "record"]
+    assert dagger["out"] == "sg_bdg_s3" and not (runs / "sg_bdg_s3").is_symlink()
+    assert json.loads((other / "sg_b240" / "meta" / "info.json").read_text())["total_episodes"] == 240
+
+
 def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) -> None:
     """report_shell_game_budget.sh RUNS 0: every cell the budget run evaluated and every stage's training log."""
     runs = tmp_path / "runs"
