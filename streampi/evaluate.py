@@ -42,6 +42,9 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
+HELD = "arms held until the robot's turn"  # how a result and its report label name a --hold-until-turn cell
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     checkpoint: str
@@ -188,7 +191,7 @@ def markdown(result: dict, command: str) -> str:
     noise = f", noise scale {c['noise_scale']:g}" if c.get("noise_scale", 1.0) != 1.0 else ""
     noise += ", one noise draw per episode" if c.get("fixed_noise") else ""
     noise += ", state hidden" if c.get("hide_state") else ""
-    noise += ", arms held until the robot's turn" if c.get("hold_until_turn") else ""
+    noise += f", {HELD}" if c.get("hold_until_turn") else ""
     lines = [
         f"# eval {c['task']}: {Path(c['checkpoint']).as_posix()}",
         "",

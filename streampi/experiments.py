@@ -16,10 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from streampi.bench.report import RESULTS_DIR, format_table, machine
+from streampi.evaluate import HELD
 from streampi.probes import fixed_interval_indices, image_sensitivity, open_loop_aim
-
-
-HELD = "arms held until the robot's turn"  # a label's mark for a cell that ran eval --hold-until-turn
 
 
 def _label(r: dict) -> str:

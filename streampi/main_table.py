@@ -17,8 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from streampi.bench.report import RESULTS_DIR, format_table
-from streampi.evaluate import EVAL_SEED0
-from streampi.experiments import HELD
+from streampi.evaluate import EVAL_SEED0, HELD
 
 
 PAPER_SAMPLING = "δ~U{3..7} + masking"  # the last stage's history sampling of the exp_main_table.sh recipe (stage B)

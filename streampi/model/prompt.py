@@ -80,10 +80,11 @@ class PromptBuilder:
         the tokenizer spells every state with the same number of symbols (``encode_prompts``), else row by row."""
         encode = getattr(self.tokenizer, "encode_prompts", None)
         if encode is None:
-            pairs = [self(instruction, s) for s in norm_states]
-            L = self.config.max_prompt_len
-            return (np.stack([t for t, _ in pairs]) if pairs else np.zeros((0, L), np.int64),
-                    np.stack([v for _, v in pairs]) if pairs else np.zeros((0, L), bool))
+            tokens = np.zeros((len(norm_states), self.config.max_prompt_len), np.int64)
+            valid = np.zeros(tokens.shape, bool)
+            for i, state in enumerate(norm_states):
+                tokens[i], valid[i] = self(instruction, state)
+            return tokens, valid
         bins = discretize_states(norm_states, self.config.state_dim, self.config.state_bins)
         ids = encode(clean_instruction(instruction), bins)  # (N, n)
         n, L = ids.shape[1], self.config.max_prompt_len

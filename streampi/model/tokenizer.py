@@ -36,8 +36,7 @@ class ByteTokenizer:
 
     def encode_prompt(self, task: str, bins: Sequence[int]) -> list[int]:
         """``"Task: {task}, State: {b0 b1 ...};\\nAction: "`` with one symbol per state bin, after bos."""
-        before, after = self.prompt_parts(task)
-        return [*before, *self.state_ids(bins), *after]
+        return self.encode_prompts(task, np.asarray(bins, np.int64).reshape(1, -1))[0].tolist()
 
     def encode_prompts(self, task: str, bins: np.ndarray) -> np.ndarray:
         """``encode_prompt`` for many states of one task at once: (N, D) bins -> (N, len) ids. One symbol per bin
@@ -49,11 +48,6 @@ class ByteTokenizer:
         n = b.shape[0]
         return np.concatenate([np.tile(np.array(before, np.int64), (n, 1)), b + self.bin_offset,
                                np.tile(np.array(after, np.int64), (n, 1))], axis=1)
-
-    def state_ids(self, bins: Sequence[int]) -> list[int]:
-        if any(not 0 <= int(b) < 256 for b in bins):
-            raise ValueError("state bins must lie in 0..255")
-        return [self.bin_offset + int(b) for b in bins]
 
     def decode(self, ids: Sequence[int]) -> str:
         buf = bytearray()
