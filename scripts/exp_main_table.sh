@@ -203,7 +203,9 @@ for K in $(seq 1 "${DAGGER:-0}"); do
     n=$(( $(json_get "$PREV_DS/meta/info.json" total_episodes) + ${DAGGER_EPS:-120} ))
     $PY -m streampi.cli record --task "$SIM_TASK" $TASK_OPTS --episodes "$n" --out "$DSK" --workers 2 --resume \
         --seed $((5000 + 1000 * (K - 1) + 10000 * SEED)) --codec libx264 --crf 0 --instruction "$PROMPT" \
-        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${RK}${BL:+b$BL}record_$DGM$SFX.log" 2>&1 && touch "$DSK/.done"
+        --driver "$RUNS/${PREV}_t5$SFX/final" --driver-frames 5 > "$RUNS/${PRE}${RK}${BL:+b$BL}record_$DGM$SFX.log" 2>&1 \
+        || { echo "DAgger round $K's recording failed: see $RUNS/${PRE}${RK}${BL:+b$BL}record_$DGM$SFX.log" >&2; exit 1; }
+    touch "$DSK/.done"
   fi
   for T in $TS; do
     INIT=$RUNS/${PREV}_t$T$SFX stage "$RUNS/${DG}_t$T$SFX" "$T" "$STEPS_D" --dataset "$DSK"

@@ -80,7 +80,9 @@ echo "# $(date -u +%FT%TZ) exp_shell_game_budget.sh $RUNS $SEED $TS" >> "$TIMES"
 if [ ! -f "$DS/.done" ]; then
   $PY -m streampi.cli record --task shell_game --episodes 240 --out "$DS" --workers 2 --resume --option swaps=none \
       --option level=touch --instruction "find the ball" --codec libx264 --crf 0 --perturb-std 0.03 \
-      --perturb-gripper-std 0.003 > "$RUNS/record_b240.log" 2>&1 && touch "$DS/.done"
+      --perturb-gripper-std 0.003 > "$RUNS/record_b240.log" 2>&1 \
+      || { echo "recording the demonstrations failed: see $RUNS/record_b240.log" >&2; exit 1; }
+  touch "$DS/.done"
 fi
 lap recorded
 B1=$RUNS/b1_t1$SFX

@@ -4,7 +4,7 @@
 the script looks for next (a finished recorder's summary line, ``final/``, ``last/config.json`` and a
 ``train_log.jsonl`` whose step costs T / threads seconds, ``<out>.json``, a
 pick, a driver's success rate of $FAKE_DRIVER_SUCCESS % (default 100; ``bw=64.2,bdg=71.7`` gives each driver stage its
-own); ``report`` nothing) and appends one JSON line to $FAKE_LOG: the subcommand, its ``--out`` and its flags. ``-c CODE ARGS`` (the
+own; a record whose ``--out`` contains $FAKE_RECORD_FAILS fails instead); ``report`` nothing) and appends one JSON line to $FAKE_LOG: the subcommand, its ``--out`` and its flags. ``-c CODE ARGS`` (the
 script's ``json_get``) runs the code for real.
 """
 from __future__ import annotations
@@ -32,6 +32,9 @@ def many(args: list[str], name: str) -> list[str]:
 
 
 def record(args: list[str]) -> None:
+    fails = os.environ.get("FAKE_RECORD_FAILS")  # a recorder that crashes before it finishes
+    if fails and fails in flag(args, "--out"):
+        raise SystemExit(f"fake_experiment_py: record failed (FAKE_RECORD_FAILS={fails})")
     meta = Path(flag(args, "--out")) / "meta"
     meta.mkdir(parents=True, exist_ok=True)
     (meta / "info.json").write_text(json.dumps({"total_episodes": int(flag(args, "--episodes"))}))

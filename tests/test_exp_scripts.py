@@ -600,6 +600,24 @@ def test_shell_game_budget_recipe_stops_when_a_stage_of_some_T_failed(tmp_path: 
     assert not (runs / "sg_bdg").exists()
 
 
+@pytest.mark.parametrize("script, args, env, fails", [
+    ("exp_shell_game_budget.sh", ("0", "1", "5"), {}, "sg_b240"),
+    ("exp_main_table.sh", ("rolling_ball_hidden", "0", "1 5"), {"DAGGER": "1", "CROSS": "0"}, "_dagger1")])
+def test_a_failed_recording_stops_the_script_before_anything_trains_on_it(tmp_path: Path, script: str, args: tuple,
+                                                                           env: dict, fails: str) -> None:
+    """A recorder that fails leaves no finished-marker, and nothing trains on its half-written data (session 40:
+    without its venv the budget recipe's recording failed and the script went on to train b1)."""
+    runs = tmp_path / "runs"
+    args = (args[0], str(runs), args[1], *args[2].split()) if script == "exp_main_table.sh" else (str(runs), *args)
+    with pytest.raises(subprocess.CalledProcessError) as failed:
+        run_with_fake(tmp_path, script, *args, FAKE_RECORD_FAILS=fails, **env)
+    assert "recording failed" in failed.value.stderr or "recording the demonstrations failed" in failed.value.stderr
+    logged = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    trained = [e["args"] for e in logged if e["command"] == "train"]
+    assert not [a for a in trained if fails in flag(a, "--dataset")]
+    assert not [d for d in runs.rglob(".done") if fails in str(d)]
+
+
 def test_budget_step_cost_bench_times_every_T_and_thread_count(tmp_path: Path) -> None:
     """scripts/bench_budget_step_cost.sh RUNS 1: the bw stage for T = 5, 3, 1 on one and two threads from seed 1's b1,
     a JSON line each and the table (the stand-in's steps cost T / threads seconds)."""
