@@ -2,6 +2,8 @@
 
     streampi node ctl estop [--reason "..."]     # latch the e-stop (executor, sim arms, real arms)
     streampi node ctl release                    # release it (real arms stay off without --remote-resume)
+    streampi node ctl hold [--reason "..."]      # hold the arms where they are (not latched: a task's pause)
+    streampi node ctl unhold                     # let them move again
     streampi node ctl instruction "pick up the left cup"   # operator instruction ("" clears it)
     streampi node ctl reset-cache
     streampi node ctl sim-reset [--task T] [--seed N]
@@ -18,10 +20,11 @@ from nodes.node import Manifest, Node, Port, add_args, now, setup_logging
 
 MANIFEST = Manifest(
     node="ctl",
-    doc="one-shot operator commands: e-stop, instruction, cache reset, sim reset, status",
+    doc="one-shot operator commands: e-stop, hold, instruction, cache reset, sim reset, status",
     reads=(Port("status", "heartbeats, for `ctl status`"),),
     writes=(
         Port("estop", "engage / release the e-stop"),
+        Port("hold", "hold the arms / let them move (a game master's pause on the real rig)"),
         Port("instruction", "operator instruction for the policy"),
         Port("cache_reset", "flush the policy's KV cache"),
     ),
@@ -31,7 +34,7 @@ MANIFEST = Manifest(
 
 def parse(argv: list[str]) -> argparse.Namespace:
     p = add_args(argparse.ArgumentParser(prog="streampi node ctl", description=MANIFEST.doc))
-    p.add_argument("action", choices=("estop", "release", "instruction", "reset-cache", "sim-reset", "status"))
+    p.add_argument("action", choices=("estop", "release", "hold", "unhold", "instruction", "reset-cache", "sim-reset", "status"))
     p.add_argument("text", nargs="?", default=None, help="the instruction (for `instruction`)")
     p.add_argument("--reason", default="")
     p.add_argument("--task", default="")
@@ -65,11 +68,13 @@ def _act(node: Node, args: argparse.Namespace) -> int:
         for r in replies:
             print(f"ok: {r.task} seed {r.seed}: {r.instruction}" if r.ok else f"refused: {r.error}")
         return 0 if replies and all(r.ok for r in replies) else 1
-    pubs = {"estop": "estop", "release": "estop", "instruction": "instruction", "reset-cache": "cache_reset"}
+    pubs = {"estop": "estop", "release": "estop", "hold": "hold", "unhold": "hold", "instruction": "instruction", "reset-cache": "cache_reset"}
     pub = node.publisher(pubs[args.action], reliable=True)
     time.sleep(0.3)  # let the subscribers' interest reach this fresh session
     if args.action in ("estop", "release"):
         pub.put(M.EStop(args.action == "estop", now(), "ctl", args.reason))
+    elif args.action in ("hold", "unhold"):
+        pub.put(M.Hold(args.action == "hold", now(), "ctl", args.reason))
     elif args.action == "instruction":
         if args.text is None:
             print("streampi node ctl instruction: give the text (\"\" clears the operator instruction)", file=sys.stderr)

@@ -34,6 +34,7 @@ MANIFEST = Manifest(
         Port("chunk", "action chunks, submitted with their arrival time (stale/bad ones refused)"),
         Port("arm_state", "measured joints of both arms (start state, tracking error)"),
         Port("estop", "latch / release the executor's e-stop"),
+        Port("hold", "hold the arms where they are / let them move (chunks set aside meanwhile); kept across resets"),
         Port("episode", "an episode ended in sim: restart from the measured state (arms were reset)"),
     ),
     writes=(
@@ -74,6 +75,7 @@ class ExecutorNode:
         self._state = np.full(STATE_DIM, np.nan)
         self._state_at = {a: -1.0 for a in ARMS}
         self._restart = False
+        self._hold: str | None = None  # the hold key's last word: why to hold (None: move)
         self._chunk_ref: tuple[int, float] | None = None  # (policy seq, obs stamp) of the newest accepted chunk
         self._arrived = threading.Event()  # a chunk was accepted: tick now
         self.arrival_ticks = 0
@@ -82,6 +84,7 @@ class ExecutorNode:
         node.subscribe("chunk", self.on_chunk)
         node.subscribe("arm_state", self.on_state)
         node.subscribe("estop", self.on_estop)
+        node.subscribe("hold", self.on_hold)
         node.subscribe("episode", self.on_episode)
         node.info = self.info
 
@@ -105,6 +108,14 @@ class ExecutorNode:
         else:
             self.executor.reset_estop()
 
+    def on_hold(self, msg: M.Hold) -> None:
+        # the wish first, then the executor in use: a restart that replaces it in between reads the wish after
+        self._hold = f"{msg.source or 'hold key'}: {msg.reason}".strip(": ") if msg.engaged else None
+        if self._hold is not None:
+            self.executor.hold(self._hold)
+        else:
+            self.executor.release_hold()
+
     def on_episode(self, msg: M.EpisodeResult) -> None:
         with self._lock:
             self._restart = True
@@ -124,7 +135,7 @@ class ExecutorNode:
 
     def info(self) -> dict:
         st = self.executor.status()
-        return {"mode": st["mode"], "estop": st["estop"], "counters": self.counters(st["counters"]),
+        return {"mode": st["mode"], "estop": st["estop"], "hold": st["hold"], "counters": self.counters(st["counters"]),
                 "chunk": st["chunk"]}
 
     def tick(self, seq: int) -> float | None:
@@ -145,6 +156,8 @@ class ExecutorNode:
             self.executor = ChunkExecutor(self.config, kinematics=old.kinematics)
             if old.estopped:
                 self.executor.estop("kept across an episode reset")
+            if self._hold is not None:  # the next episode's own hold may have arrived before this tick
+                self.executor.hold(self._hold)
         t = now()
         cmd = self.executor.tick(t, q)
         ref_seq, ref_stamp = ref if ref is not None else (None, None)

@@ -40,6 +40,7 @@ _SPECS = (
     KeySpec("cache_reset", "policy/reset", "cache_reset", "flush the policy's KV cache"),
     KeySpec("executor_status", "executor/status", "status", "executor state: chunk in use, watchdog, e-stop, counters"),
     KeySpec("estop", "estop", "estop", "engage (latched) or release the e-stop"),
+    KeySpec("hold", "hold", "hold", "hold the arms where they are until released; not latched (task pauses)"),
     KeySpec("sim_reset", "sim/reset", "sim_reset", "queryable: reset the simulator to a task + seed", True),
     KeySpec("episode", "sim/episode", "episode", "episode result (success, steps, duration)"),
     KeySpec("world", "sim/world", "world", "privileged world state for scripted experts (sim only)"),

@@ -443,6 +443,14 @@ class EStop(Message):
 
 
 @dataclass(frozen=True)
+class Hold(EStop):
+    """``engaged=True`` holds the arms where they are, ``engaged=False`` lets them move again. Not latched and
+    not a safety stop: a pause the task asks for (the shell game: until the game master lets go)."""
+
+    KIND: ClassVar[str] = "hold"
+
+
+@dataclass(frozen=True)
 class EpisodeResult(Message):
     KIND: ClassVar[str] = "episode"
     task: str
@@ -519,7 +527,7 @@ class SimResetReply(Message):
 
 
 KINDS: dict[str, type[Message]] = {c.KIND: c for c in (
-    Image, JointState, JointCommand, Chunk, CacheStatus, Status, Instruction, CacheReset, EStop,
+    Image, JointState, JointCommand, Chunk, CacheStatus, Status, Instruction, CacheReset, EStop, Hold,
     EpisodeResult, WorldState, SimReset, SimResetReply)}
 
 

@@ -6,6 +6,13 @@ privileged world state (for ``--policy expert:<task>``) at ``--fps``. Message st
 monotonic clock, so a chunk computed from a frame can be aligned by the executor on the same host.
 Episodes end on success or timeout; the result is published and (``--auto-reset``) the next seed
 starts. ``sim/reset`` (queryable) switches task / seed on request.
+
+``--hold-until-turn``: while the task says it is not the robot's turn (``TaskEnv.robot_turn``; in the
+shell game until the game master lets go) the node asks for a hold on the ``hold`` key, and lifts it
+when the turn comes; the executor then sets chunks aside and keeps the arms still, as ``streampi eval
+--hold-until-turn`` does in lockstep. A hold is re-sent once a second, so a restarted executor learns
+it; a release is sent once, at the turn (an operator's ``ctl hold`` meanwhile lasts until the next
+change). The policy is not told: it still sees and caches those frames.
 """
 from __future__ import annotations
 
@@ -36,6 +43,7 @@ MANIFEST = Manifest(
         Port("episode", "episode result, published right after the reset that ends it"),
         Port("instruction", "the task's instruction, on reset and once a second"),
         Port("cache_reset", "a new episode started: the policy should forget the last one"),
+        Port("hold", "--hold-until-turn: hold the arms until the task lets the robot act, then release"),
     ),
     serves=(Port("sim_reset", "reset to a task + seed; replies with the new episode's instruction"),),
 )
@@ -57,6 +65,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--auto-reset", action=argparse.BooleanOptionalAction, default=True,
                    help="start the next seed when an episode ends")
     p.add_argument("--reset-pause", type=float, default=1.0, help="seconds to keep simulating after the end")
+    p.add_argument("--hold-until-turn", action="store_true",
+                   help="hold the arms (hold key) until the task lets the robot act (the shell game: the release)")
     return p.parse_args(argv)
 
 
@@ -83,6 +93,8 @@ class SimNode:
         self.episode_pub = node.publisher("episode", reliable=True)
         self.instr_pub = node.publisher("instruction", reliable=True)
         self.reset_pub = node.publisher("cache_reset", reliable=True)
+        self.hold_pub = node.publisher("hold", reliable=True) if args.hold_until_turn else None
+        self.held: bool | None = None  # what the hold key last said (None: nothing yet)
         self.frame_seq = self.state_seq = 0
         self.ended: M.EpisodeResult | None = None
         self.ended_at = 0.0
@@ -93,7 +105,7 @@ class SimNode:
         node.subscribe("estop", self.on_estop)
         node.serve("sim_reset", self.on_reset)
         node.info = lambda: {"task": self.task, "seed": self.seed, "sim_time": float(self.env.sim.time),
-                             "real_time_factor": round(self.rtf, 3), "estop": self.estopped}
+                             "real_time_factor": round(self.rtf, 3), "estop": self.estopped, "hold": self.held}
 
     # -- callbacks (Zenoh threads): hand over to the loop, MuJoCo is single-threaded
 
@@ -145,6 +157,7 @@ class SimNode:
             self.episode_pub.put(prev)
         self.instr_pub.put(M.Instruction(self.env.instruction, now(), "sim"))
         self.reset_pub.put(M.CacheReset(now(), f"sim reset: {task} seed {seed}"))
+        self._publish_hold(again=True)
         self.last_instr = now()
 
     def _steps(self) -> int:
@@ -164,6 +177,16 @@ class SimNode:
             self.node.log.info("episode %s seed %d ended: %s", self.task, self.seed, self.ended.reason)
 
     # -- publishing
+
+    def _publish_hold(self, again: bool = False) -> None:
+        """--hold-until-turn: the hold key follows ``env.robot_turn()``. Sent on a change, and ``again`` while held
+        (a restarted executor learns it); a release is said once, so it does not undo an operator's `ctl hold`."""
+        if self.hold_pub is None:
+            return
+        held = self.ended is None and not self.env.robot_turn()
+        if held != self.held or (again and held):
+            self.held = held
+            self.hold_pub.put(M.Hold(held, now(), "sim", f"{self.task}: not the robot's turn" if held else ""))
 
     def _publish_state(self) -> None:
         t = now()
@@ -206,6 +229,7 @@ class SimNode:
         next_state = next_frame = now()
         self.instr_pub.put(M.Instruction(self.env.instruction, now(), "sim"))
         self.reset_pub.put(M.CacheReset(now(), f"sim start: {self.task} seed {self.seed}"))
+        self._publish_hold(again=True)
         self.last_instr = now()
         self.node.state = "ok"
         while self.node.running:
@@ -237,9 +261,11 @@ class SimNode:
             if t >= next_frame:
                 self._publish_frame()
                 self._check_end()
+                self._publish_hold()
                 next_frame = max(next_frame + frame_period, t - frame_period)
             if t - self.last_instr >= 1.0:
                 self.instr_pub.put(M.Instruction(self.env.instruction, t, "sim"))
+                self._publish_hold(again=True)
                 self.last_instr = t
             if self.ended is not None and self.args.auto_reset and t - self.ended_at >= self.args.reset_pause:
                 self._new_episode(self.task, self.seed + 1, self.ended.reason)

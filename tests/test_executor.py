@@ -173,22 +173,29 @@ def test_watchdog_brakes_to_a_hold_within_the_configured_time():
     assert limit_violations(t, q) == {"position": 0.0, "velocity": 0.0, "acceleration": 0.0}
 
 
-def test_estop_latches_survives_new_chunks_until_reset():
+def _follow_wave(ex: ChunkExecutor, rec: Recorder, now: float, ticks: int, accepted: bool | None) -> float:
+    """``ticks`` ticks from ``now`` with a chunk of the wave every 20 (0.1 s); each one's fate asserted unless
+    ``accepted`` is None. Returns the last tick's time."""
+    for k in range(ticks):
+        now += PERIOD
+        if k % 20 == 0:
+            took = ex.submit(stream(wave, now - 0.05))
+            assert accepted is None or took == accepted
+        rec.tick(now)
+    return now
+
+
+def _moving_along_the_wave() -> tuple[ChunkExecutor, Recorder, float]:
     ex = ChunkExecutor(ExecutorConfig(check_collisions=False))
     rec = Recorder(ex)
     rec.tick(0.0, wave(0.0))
-    now = 0.0
-    for k in range(1, 100):
-        now = k * PERIOD
-        if k % 20 == 0:
-            ex.submit(stream(wave, now - 0.05))
-        rec.tick(now)
+    return ex, rec, _follow_wave(ex, rec, 0.0, 99, None)
+
+
+def test_estop_latches_survives_new_chunks_until_reset():
+    ex, rec, now = _moving_along_the_wave()
     ex.estop("test")
-    for k in range(200):
-        now += PERIOD
-        if k % 20 == 0:
-            assert not ex.submit(stream(wave, now - 0.05))
-        rec.tick(now)
+    now = _follow_wave(ex, rec, now, 200, accepted=False)
     t, q = rec.arrays()
     assert np.abs(q[-1] - q[-2]).max() == 0.0  # held still
     assert ex.estopped and ex.status()["mode"] == "estop" and ex.counters["rejected_estop"] == 10
@@ -205,6 +212,44 @@ def test_estop_latches_survives_new_chunks_until_reset():
         now += PERIOD
         rec.tick(now)
     assert ex.status()["mode"] == "tracking" and ex.counters["estop_resets"] == 1
+
+
+def test_hold_brakes_sets_chunks_aside_quietly_and_the_release_follows_the_next_chunk_from_rest(caplog):
+    ex, rec, now = _moving_along_the_wave()  # moving when the hold comes
+    ex.hold("the game master is shuffling")
+    caplog.clear()
+    now = _follow_wave(ex, rec, now, 200, accepted=False)
+    t, q = rec.arrays()
+    assert np.abs(q[-1] - q[-2]).max() == 0.0  # braked to rest and still
+    st = ex.status()
+    assert st["mode"] == "hold" and st["hold"] and "shuffling" in st["hold_reason"] and st["chunk"] is None
+    assert ex.counters["rejected_hold"] == 10 and ex.counters["holds"] == 1 and not ex.estopped
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]  # holding is no fault
+    assert limit_violations(t, q) == {"position": 0.0, "velocity": 0.0, "acceleration": 0.0}
+    # released: no re-initialisation (the trajectory state is continuous), the next chunk is followed
+    ex.release_hold()
+    rest = q[-1].copy()
+    now = _follow_wave(ex, rec, now, 200, accepted=True)
+    t, q = rec.arrays()
+    assert ex.counters["initialized"] == 1 and ex.status()["mode"] == "tracking"
+    assert np.abs(q[-1] - rest).max() > 0.01  # moving again...
+    np.testing.assert_allclose(q[-1], np.clip(wave(now + ex.cfg.lookahead), LOWER, UPPER), atol=0.02)  # ...on the wave
+    assert limit_violations(t, q) == {"position": 0.0, "velocity": 0.0, "acceleration": 0.0}
+
+
+def test_a_hold_does_not_release_an_estop_nor_an_estop_reset_a_hold():
+    ex = ChunkExecutor(ExecutorConfig(check_collisions=False))
+    ex.tick(0.0, HOME)
+    ex.hold("pause")
+    ex.estop("test")
+    ex.release_hold()
+    ex.tick(PERIOD / 2, HOME)
+    assert ex.estopped and ex.status()["mode"] == "estop" and not ex.submit(stream(wave, 0.0))
+    ex.hold("pause")
+    ex.reset_estop()
+    ex.tick(PERIOD, HOME)
+    assert not ex.estopped and ex.status()["mode"] == "hold" and not ex.submit(stream(wave, PERIOD))
+    assert ex.counters["rejected_estop"] == 1 and ex.counters["rejected_hold"] == 1
 
 
 @pytest.mark.parametrize(

@@ -35,6 +35,7 @@ def samples() -> list[M.Message]:
         M.Instruction("put the pen in the bottle", 5.0),
         M.CacheReset(5.0, "operator"),
         M.EStop(True, 6.0, "dashboard", "button"),
+        M.Hold(True, 6.5, "sim", "shell_game: not the robot's turn"),
         M.EpisodeResult("shell_game", 3, True, 240, 8.0, 7.0, "success"),
         M.WorldState("cup_sleeve", 8.0, {"cup": [0.1, 0.2, 0.3, 1, 0, 0, 0], "phase": "grasp"}, seed=2, seq=5),
         M.SimReset("pen_bottle", 4),

@@ -1,7 +1,8 @@
 """The simulated stack under the supervisor, over real Zenoh on 127.0.0.1 (random ports).
 
 One stack (sim + scripted-expert policy + executor) serves the tests of this module in order:
-chunks flow and the arms move; garbage on every subscribed key is counted and survived; a second
+chunks flow and the arms move; the executor holds the arms while the game master shuffles (the sim's
+--hold-until-turn) and follows chunks from the release on; garbage on every subscribed key is counted and survived; a second
 robot namespace on the same router does not cross-talk; kill -9 of the policy makes the executor
 hold, the supervisor restarts the policy and chunks resume; SIGINT stops every child within 5 s.
 Timeouts are generous (a loaded 2-core machine) but bounded.
@@ -26,7 +27,7 @@ STACK = f"""
 robot = "{ROBOT}"
 [[node]]
 name = "sim"
-args = ["--image-size", "64", "--state-hz", "100"]
+args = ["--image-size", "64", "--state-hz", "100", "--hold-until-turn"]
 env = {{ MUJOCO_GL = "egl", OMP_NUM_THREADS = "1" }}
 [[node]]
 name = "policy"
@@ -92,6 +93,23 @@ def test_chunks_flow_and_simulated_arms_move(stack):
     assert p.count("arm_command") > 50
 
 
+def test_the_executor_holds_until_the_game_master_lets_go_then_tracks(stack):
+    p = stack.probe
+    assert wait_for(lambda: _all_alive(stack), 60)
+    n = p.count("episode")  # a whole episode from its reset on: the executor may have come up after the first release
+    assert p.wait_for(lambda: p.count("episode") > n, 30), stack.logs()
+    t_reset = p.arrivals("episode")[-1][0]
+
+    def modes_since() -> list[str]:
+        return [m.state for t, m in p.arrivals("executor_status") if t > t_reset]
+
+    assert p.wait_for(lambda: "tracking" in modes_since()[modes_since().index("hold"):] if "hold" in modes_since()
+                      else False, 20), modes_since()
+    counters = p.latest("executor_status").info["counters"]
+    assert counters.get("holds", 0) >= 1 and counters.get("rejected_hold", 0) >= 1, counters  # chunks set aside
+    assert p.wait_for(lambda: p.status_of("sim").info["hold"] is False, 5)  # the game master let go (2 Hz heartbeat)
+
+
 def _garbage(kind: str) -> list[bytes]:
     """Payloads that must all be refused for ``kind``: noise, bad envelopes, bad fields."""
     env = lambda body, v=M.VERSION, k=kind: msgpack.packb({"k": k, "v": v, "b": body}, use_bin_type=True)
@@ -106,6 +124,7 @@ def _garbage(kind: str) -> list[bytes]:
         "chunk": [M.Chunk(0, 1.0, 1 / 30, np.full((10, 14), np.nan, np.float32)).encode(),
                   M.Chunk(0, 1.0, 1 / 30, np.zeros((10, 13), np.float32)).encode()],
         "estop": [env({"engaged": "yes", "timestamp": 1.0, "source": "", "reason": ""})],
+        "hold": [env({"engaged": 1.5, "timestamp": 1.0, "source": "", "reason": ""})],
         "episode": [env({"task": "t", "seed": "x", "success": True, "steps": 1, "duration": 1.0,
                          "timestamp": 1.0, "reason": ""})],
         "world": [M.WorldState("shell_game", float("nan"), {}).encode(),
@@ -228,6 +247,20 @@ def test_estop_from_the_terminal_latches_and_releases(stack):
     assert p.wait_for(lambda: not p.latest("executor_status").info["estop"], 10)
     assert p.wait_for(lambda: p.latest("executor_status").state == "tracking", 20)
     assert p.wait_for(lambda: not p.status_of("sim").info["estop"], 10)
+
+
+def test_hold_from_the_terminal_holds_the_arms_and_unhold_lets_them_move(stack):
+    p = stack.probe
+    # in the robot's turn of an episode: the sim's own hold would otherwise end the operator's at the release
+    assert p.wait_for(lambda: p.status_of("sim").info["hold"] is False and
+                      p.latest("executor_status").state == "tracking", 20)
+    t0 = time.monotonic()
+    assert _ctl(stack, "hold", "--reason", "test").returncode == 0
+    assert p.wait_for(lambda: any(t > t0 and m.state == "hold" and m.info["hold_reason"] == "ctl: test"
+                                  for t, m in p.arrivals("executor_status")), 10)
+    t1 = time.monotonic()
+    assert _ctl(stack, "unhold").returncode == 0
+    assert p.wait_for(lambda: any(t > t1 and m.state == "tracking" for t, m in p.arrivals("executor_status")), 10)
 
 
 def test_kill_policy_executor_holds_supervisor_restarts_chunks_resume(stack):

@@ -5,7 +5,14 @@ time has passed -> merge with the plan in use (latest / linear / ensemble) -> co
 merged knots due soon -> new plan.
 Per tick (``tick(now, measured)``): collision check of the plan's next knots (if not yet done) ->
 sample the plan at ``now + lookahead`` -> clamp into the joint limits -> per arm one ruckig step
-(see otg.py), or a jerk-limited stop when there is nothing fresh to follow (no plan, watchdog, e-stop).
+(see otg.py), or a jerk-limited stop when there is nothing fresh to follow (no plan, watchdog, e-stop,
+hold).
+
+Holding (``hold()`` / ``release_hold()``) is a pause that belongs to the task, not a safety stop: the
+arms brake to rest where they are and every chunk is set aside (``rejected_hold``, logged at debug
+level) until the release; nothing is latched and the trajectory state is kept, so the first chunk after
+the release is followed from where the arms stopped. The shell game uses it while the game master
+shuffles: a policy that sees the ball must not drift the arms in a way that tells the cup later.
 
 Collision check (arm-arm, arm-table; off with ``check_collisions=False``): every knot of the merged
 plan is checked before a tick may sample it, but not all in ``submit``. There, only the knots up to
@@ -88,6 +95,7 @@ class ChunkExecutor:
         self._chunk_info: dict[str, Any] | None = None
         self._last_accept: float | None = None
         self._estop_reason: str | None = None
+        self._hold_reason: str | None = None
         self._reinit = False
         self._watchdog = False
         self._mode = "idle"
@@ -102,8 +110,7 @@ class ChunkExecutor:
         tick's time). Refusals are counted under ``rejected_<reason>`` and logged; nothing raises."""
         try:
             with self._lock:
-                if self._estop_reason is not None:
-                    raise ChunkRejected("estop", f"e-stop latched ({self._estop_reason})")
+                self._check_not_stopped()
                 now = self._now if now is None else now
             if now is not None:
                 if not finite_number(now):
@@ -130,8 +137,7 @@ class ChunkExecutor:
         # kinematics data with the ticks' checks, and both are short (~0.05 ms per knot).
         with self._lock:
             try:
-                if self._estop_reason is not None:  # latched while we were validating
-                    raise ChunkRejected("estop", f"e-stop latched ({self._estop_reason})")
+                self._check_not_stopped()  # latched or held while we were validating
                 t_merge = times[0] if now is None else now
                 if self.cfg.table_lift > 0 and self._checking():
                     actions = self._lift_off_table(actions)
@@ -150,10 +156,17 @@ class ChunkExecutor:
             self._accept(chunk, plan, new, n, ts, dt, now, horizon)
         return True
 
+    def _check_not_stopped(self) -> None:
+        if self._estop_reason is not None:
+            raise ChunkRejected("estop", f"e-stop latched ({self._estop_reason})")
+        if self._hold_reason is not None:
+            raise ChunkRejected("hold", f"holding ({self._hold_reason})")
+
     def _refuse(self, e: ChunkRejected) -> None:
         self.counters[f"rejected_{e.reason}"] += 1
         self._last_reject = str(e)
-        log.warning("chunk refused: %s", e)
+        # a held chunk is the hold working as meant, several times a second: not worth a warning
+        (log.debug if e.reason == "hold" else log.warning)("chunk refused: %s", e)
 
     def _merge(self, new: Plan, t_merge: float, dt: float) -> Plan:
         """The new chunk merged with the plan in use (all of its knots, checked or not: the merged
@@ -311,6 +324,8 @@ class ChunkExecutor:
         now = self._now
         if self._estop_reason is not None:
             mode = "estop"
+        elif self._hold_reason is not None:
+            mode = "hold"
         elif self._plan is None:
             mode = "idle"
         elif self._last_accept is not None and now - self._last_accept > self.cfg.watchdog_timeout:
@@ -383,12 +398,32 @@ class ChunkExecutor:
             if self._estop_reason is None:
                 return
             self._estop_reason = None
-            self._plan = self._slopes = self._full = None
-            self._recent.clear()
-            self._chunk_info = None
-            self._last_accept = None
+            self._drop_plan()
             self._reinit = True
             self.counters["estop_resets"] += 1
+
+    def _drop_plan(self) -> None:
+        self._plan = self._slopes = self._full = None
+        self._recent.clear()
+        self._chunk_info = None
+        self._last_accept = None
+
+    def hold(self, reason: str = "requested") -> None:
+        """Brake to rest where the arms are and set chunks aside until ``release_hold()`` (see the module doc).
+        The plan in use is dropped: after the release nothing old resumes, the next chunk starts from rest."""
+        with self._lock:
+            if self._hold_reason is None:
+                self.counters["holds"] += 1
+                log.info("holding: %s", reason)
+                self._drop_plan()
+            self._hold_reason = reason
+
+    def release_hold(self) -> None:
+        """End a hold: the next chunk is followed again (an e-stop, if latched, stays latched)."""
+        with self._lock:
+            if self._hold_reason is not None:
+                log.info("hold released (%s)", self._hold_reason)
+            self._hold_reason = None
 
     @property
     def kinematics(self) -> Any:
@@ -399,6 +434,11 @@ class ChunkExecutor:
     @property
     def estopped(self) -> bool:
         return self._estop_reason is not None
+
+    @property
+    def hold_reason(self) -> str | None:
+        """Why the executor holds (None: it does not)."""
+        return self._hold_reason
 
     # ------------------------------------------------------------------ introspection
     def status(self) -> dict[str, Any]:
@@ -431,6 +471,8 @@ class ChunkExecutor:
                 "merge": self.cfg.merge,
                 "estop": self._estop_reason is not None,
                 "estop_reason": self._estop_reason or "",
+                "hold": self._hold_reason is not None,
+                "hold_reason": self._hold_reason or "",
                 "command": self._command.tolist(),
                 "velocity": np.concatenate([g.v for _, g in self._groups]).tolist(),
                 "target": self._target.tolist(),
