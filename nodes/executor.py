@@ -90,7 +90,8 @@ class ExecutorNode:
 
     def on_chunk(self, msg: M.Chunk) -> None:
         accepted = self.executor.submit(msg.to_chunk(), now=now())
-        self.node.count("chunks_accepted" if accepted else "chunks_refused")
+        held = not accepted and self.executor.hold_reason is not None
+        self.node.count("chunks_accepted" if accepted else "chunks_held" if held else "chunks_refused")
         if accepted:  # set after submit returns: a tick that reads it already plans with this chunk
             with self._lock:
                 self._chunk_ref = (msg.seq, msg.timestamp)

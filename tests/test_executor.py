@@ -223,7 +223,8 @@ def test_hold_brakes_sets_chunks_aside_quietly_and_the_release_follows_the_next_
     assert np.abs(q[-1] - q[-2]).max() == 0.0  # braked to rest and still
     st = ex.status()
     assert st["mode"] == "hold" and st["hold"] and "shuffling" in st["hold_reason"] and st["chunk"] is None
-    assert ex.counters["rejected_hold"] == 10 and ex.counters["holds"] == 1 and not ex.estopped
+    assert ex.counters["held_chunks"] == 10 and ex.counters["holds"] == 1 and not ex.estopped
+    assert not [k for k in ex.counters if k.startswith("rejected_")] and st["last_reject"] == ""  # no refusals
     assert not [r for r in caplog.records if r.levelname == "WARNING"]  # holding is no fault
     assert limit_violations(t, q) == {"position": 0.0, "velocity": 0.0, "acceleration": 0.0}
     # released: no re-initialisation (the trajectory state is continuous), the next chunk is followed
@@ -249,7 +250,7 @@ def test_a_hold_does_not_release_an_estop_nor_an_estop_reset_a_hold():
     ex.reset_estop()
     ex.tick(PERIOD, HOME)
     assert not ex.estopped and ex.status()["mode"] == "hold" and not ex.submit(stream(wave, PERIOD))
-    assert ex.counters["rejected_estop"] == 1 and ex.counters["rejected_hold"] == 1
+    assert ex.counters["rejected_estop"] == 1 and ex.counters["held_chunks"] == 1
 
 
 @pytest.mark.parametrize(

@@ -106,7 +106,7 @@ def test_the_executor_holds_until_the_game_master_lets_go_then_tracks(stack):
     assert p.wait_for(lambda: "tracking" in modes_since()[modes_since().index("hold"):] if "hold" in modes_since()
                       else False, 20), modes_since()
     counters = p.latest("executor_status").info["counters"]
-    assert counters.get("holds", 0) >= 1 and counters.get("rejected_hold", 0) >= 1, counters  # chunks set aside
+    assert counters.get("holds", 0) >= 1 and counters.get("held_chunks", 0) >= 1, counters  # chunks set aside
     assert p.wait_for(lambda: p.status_of("sim").info["hold"] is False, 5)  # the game master let go (2 Hz heartbeat)
 
 

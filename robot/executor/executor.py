@@ -9,8 +9,8 @@ sample the plan at ``now + lookahead`` -> clamp into the joint limits -> per arm
 hold).
 
 Holding (``hold()`` / ``release_hold()``) is a pause that belongs to the task, not a safety stop: the
-arms brake to rest where they are and every chunk is set aside (``rejected_hold``, logged at debug
-level) until the release; nothing is latched and the trajectory state is kept, so the first chunk after
+arms brake to rest where they are and every chunk is set aside (``held_chunks``, not a refusal:
+no warning, no ``rejected_`` counter) until the release; nothing is latched and the trajectory state is kept, so the first chunk after
 the release is followed from where the arms stopped. The shell game uses it while the game master
 shuffles: a policy that sees the ball must not drift the arms in a way that tells the cup later.
 
@@ -163,10 +163,13 @@ class ChunkExecutor:
             raise ChunkRejected("hold", f"holding ({self._hold_reason})")
 
     def _refuse(self, e: ChunkRejected) -> None:
+        if e.reason == "hold":  # the hold working as meant, several times a second: no fault, no warning
+            self.counters["held_chunks"] += 1
+            log.debug("chunk set aside: %s", e)
+            return
         self.counters[f"rejected_{e.reason}"] += 1
         self._last_reject = str(e)
-        # a held chunk is the hold working as meant, several times a second: not worth a warning
-        (log.debug if e.reason == "hold" else log.warning)("chunk refused: %s", e)
+        log.warning("chunk refused: %s", e)
 
     def _merge(self, new: Plan, t_merge: float, dt: float) -> Plan:
         """The new chunk merged with the plan in use (all of its knots, checked or not: the merged
