@@ -4,8 +4,9 @@
 # interval jittered when those cells were evaluated (exp_shell_game_eval.sh t5x3 t5t t5j), the cells evaluated with
 # the arms held until the release where they were (eval --hold-until-turn, named <cell>_i7_hold), and every stage's
 # training log (their wall times), for every (run_dir, seed) pair given; the text above the table is the first run
-# directory's notes_budget.md (the script's budget_times.txt holds the whole run's laps).
-# Usage: [NAME=page] scripts/report_shell_game_budget.sh [run_dir seed]...   (default page shell_game_budget; session 31: /work/runs20 0 /work/runs21 1 /work/runs22 2 /work/runs23 3 /work/runs24 4)
+# directory's notes_budget.md (the script's budget_times.txt holds the whole run's laps). KEEP=1: the committed page's
+# cells and training entries that are not given again stay on it (run directories that are gone, session 40).
+# Usage: [NAME=page] [KEEP=1] scripts/report_shell_game_budget.sh [run_dir seed]...   (default page shell_game_budget; session 31: /work/runs20 0 /work/runs21 1 /work/runs22 2 /work/runs23 3 /work/runs24 4)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/shell_game_common.sh  # stage_logs
@@ -29,4 +30,4 @@ while [ $# -gt 0 ]; do
 done
 # shellcheck disable=SC2086  # word splitting of the path lists is intended
 ${PY:-.venv/bin/python} -m streampi.experiments report --name "${NAME:-shell_game_budget}" --eval $EVALS --train-log $LOGS \
-    --notes-file "$NOTES"
+    --notes-file "$NOTES" ${KEEP:+--keep "docs/results/${NAME:-shell_game_budget}.json"}

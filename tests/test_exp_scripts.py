@@ -587,6 +587,11 @@ def test_shell_game_budget_report_collects_every_cell_and_stage(tmp_path: Path) 
     (other / "eval" / "bdg2_s1_none_t1_i7_hold.json").write_text("{}")
     (entry,) = run_with_fake(tmp_path, "report_shell_game_budget.sh", str(runs), "0", str(other), "1")
     assert "../other/eval/bdg2_s1_none_t1_i7_hold.json" in report_inputs(entry, runs)[0]
+    assert arg(entry, "--keep") is None
+    # the committed page keeps the cells of run directories that are gone (session 40)
+    (entry,) = run_with_fake(tmp_path, "report_shell_game_budget.sh", str(other), "1", NAME="shell_game_budget_held",
+                             KEEP="1")
+    assert arg(entry, "--keep") == "docs/results/shell_game_budget_held.json"
 
 
 def test_shell_game_budget_recipe_stops_when_a_stage_of_some_T_failed(tmp_path: Path) -> None:
