@@ -65,7 +65,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--auto-reset", action=argparse.BooleanOptionalAction, default=True,
                    help="start the next seed when an episode ends")
     p.add_argument("--reset-pause", type=float, default=1.0, help="seconds to keep simulating after the end")
-    p.add_argument("--hold-until-turn", action="store_true",
+    p.add_argument("--hold-until-turn", action=argparse.BooleanOptionalAction, default=False,
                    help="hold the arms (hold key) until the task lets the robot act (the shell game: the release)")
     return p.parse_args(argv)
 

@@ -32,6 +32,7 @@ import ctypes
 import json
 import logging
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -408,6 +409,21 @@ def _signal_group(proc: subprocess.Popen, sig: int) -> None:
         pass
 
 
+def select_nodes(spec: StackSpec, only: str | None, extra: list[str]) -> None:
+    """``--only A,B`` keeps those nodes; each ``--args NODE=ARGS`` appends ARGS to that node's args (in place)."""
+    by_name = {n.name: n for n in spec.nodes}
+    for item in extra:
+        name, sep, rest = item.partition("=")
+        if not sep or name not in by_name:
+            raise ValueError(f"--args {item!r}: give NODE=ARGS with NODE one of {sorted(by_name)}")
+        by_name[name].args = [*by_name[name].args, *shlex.split(rest)]
+    if only:
+        keep = set(only.split(","))
+        if keep - set(by_name):
+            raise ValueError(f"--only: no node named {sorted(keep - set(by_name))} in the stack")
+        spec.nodes = [n for n in spec.nodes if n.name in keep]
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="streampi launch", description="launch a stack of nodes from a TOML file")
     p.add_argument("stack", nargs="?", default=str(REPO / "launch" / "sim.toml"))
@@ -418,6 +434,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--router-connect", action="append", default=None, metavar="ENDPOINT",
                    help="another host's router to link to (multi-machine)")
     p.add_argument("--only", default=None, help="comma-separated node names to start (default: all)")
+    p.add_argument("--args", action="append", default=[], metavar="NODE=ARGS",
+                   help="append ARGS (shell-split) to node NODE's args for this launch; a later flag wins, e.g. "
+                        "--args 'sim=--seed 100000 --no-hold-until-turn'")
     p.add_argument("--table", action=argparse.BooleanOptionalAction, default=None,
                    help="live status table (default: when stdout is a terminal)")
     args = p.parse_args(argv)
@@ -427,9 +446,11 @@ def main(argv: list[str]) -> int:
     except (OSError, ValueError, TypeError, tomllib.TOMLDecodeError) as e:
         print(f"streampi launch: {e}", file=sys.stderr)
         return 2
-    if args.only:
-        keep = set(args.only.split(","))
-        spec.nodes = [n for n in spec.nodes if n.name in keep]
+    try:
+        select_nodes(spec, args.only, args.args)
+    except ValueError as e:
+        print(f"streampi launch: {e}", file=sys.stderr)
+        return 2
     sup = Supervisor(spec, table=args.table)
     fmt = "%(asctime)s supervisor %(levelname)s %(message)s"
     handlers: list[logging.Handler] = [logging.FileHandler(spec.log_dir / "supervisor.log")]

@@ -9,6 +9,8 @@ import pytest
 from nodes import supervisor as S
 from nodes.probe import LaunchedStack, Probe, pid_alive, wait_for
 
+REPO = S.REPO
+
 
 def _write(tmp_path, text):
     p = tmp_path / "stack.toml"
@@ -54,6 +56,25 @@ def test_load_refuses_bad_stack_files(tmp_path, text, match):
 def test_cli_reports_a_bad_file_without_a_traceback(tmp_path, capsys):
     assert S.main([str(_write(tmp_path, "robot = 'a'\nbogus = 1\n"))]) == 2
     assert "unknown top-level" in capsys.readouterr().err
+
+
+def test_only_and_args_pick_the_nodes_and_append_to_their_args(tmp_path, capsys):
+    spec = S.load(REPO / "launch" / "sim.toml", log_dir=str(tmp_path / "logs"))
+    sim_args = list(next(n for n in spec.nodes if n.name == "sim").args)
+    S.select_nodes(spec, "sim,policy,executor", ["sim=--seed 100000 --no-hold-until-turn", "policy=--delta 5"])
+    assert [n.name for n in spec.nodes] == ["sim", "policy", "executor"]  # the dashboard left out
+    sim = spec.nodes[0]
+    assert sim.args == [*sim_args, "--seed", "100000", "--no-hold-until-turn"]
+    from nodes import sim as sim_node
+    parsed = sim_node.parse(sim.args)
+    assert parsed.seed == 100000 and not parsed.hold_until_turn  # the later flag wins over the TOML's
+    assert spec.nodes[1].args[-2:] == ["--delta", "5"]
+    for only, extra, match in ((None, ["camera=--fps 5"], "NODE one of"), (None, ["sim --seed 1"], "NODE=ARGS"),
+                               ("sim,nope", [], "no node named")):
+        with pytest.raises(ValueError, match=match):
+            S.select_nodes(S.load(REPO / "launch" / "sim.toml"), only, extra)
+    assert S.main([str(REPO / "launch" / "sim.toml"), "--args", "nope=--x", "--log-dir", str(tmp_path / "l2")]) == 2
+    assert "NODE one of" in capsys.readouterr().err
 
 
 def test_status_table_lists_every_node(tmp_path):

@@ -14,6 +14,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "transport": ("streampi.bench.transport", "image/chunk latency through the message layer vs raw Zenoh"),
     "executor": ("streampi.bench.executor", "executor per-tick compute time and 200 Hz loop jitter"),
     "sim": ("streampi.bench.sim", "simulator step time with three cameras"),
+    "episodes": ("streampi.bench.episodes", "task success of the running stack (make run's), episode by episode"),
     "train": ("streampi.bench.train_step", "training step time per T, and the vision tower's share of it"),
     "page": ("streampi.bench.page", "gather every results JSON into docs/results/benchmarks.md"),
 }
