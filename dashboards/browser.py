@@ -172,7 +172,7 @@ def plot_line_pixels(page) -> list[int]:
 
 
 def estop_state(page) -> str:
-    """``latched`` | ``armed`` | ``unknown``, as the banner shows it."""
+    """``latched`` | ``holding`` | ``armed`` | ``unknown``, as the banner shows it."""
     return page.get_attribute("#streampi-estop", "data-estop") or ""
 
 

@@ -414,6 +414,14 @@ class DashboardModel:
                 return self._executor.get("state") == "estop" if "state" in self._executor else None
             return bool(v)
 
+    def executor_hold(self) -> str | None:
+        """Why the executor holds the arms (its ``hold`` key: a task's pause, not an e-stop), as it last reported;
+        None when it does not, or before any report."""
+        with self._lock:
+            if not self._executor.get("hold"):
+                return None
+            return str(self._executor.get("hold_reason") or "hold key")
+
     def instruction(self) -> str:
         with self._lock:
             return self._instruction

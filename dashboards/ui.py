@@ -6,7 +6,7 @@ sim reset); a panel below it holds the plots; the 3D scene shows both arms, the 
 previous action chunk as gripper-tip trajectories and the path actually executed.
 
 Element ids/classes used by tests and users' scripts: ``#streampi-estop`` (``data-estop`` =
-latched | armed | unknown), ``.streampi-cache-thumb`` (one per cache entry, ``data-seq``),
+latched | holding | armed | unknown), ``.streampi-cache-thumb`` (one per cache entry, ``data-seq``),
 ``#streampi-cache`` (``data-count``, ``data-policy``), ``#streampi-nodes``.
 """
 from __future__ import annotations
@@ -237,11 +237,13 @@ class DashboardUI:
 
     # ---------------------------------------------------------------- renderers
     @staticmethod
-    def _estop_banner(latched: bool | None) -> str:
+    def _estop_banner(latched: bool | None, hold: str | None = None) -> str:
         if latched is None:
             state, bg, text = "unknown", "#777", "EXECUTOR: NO STATUS"
         elif latched:
             state, bg, text = "latched", "#c8102e", "E-STOP LATCHED — press Release to re-arm"
+        elif hold is not None:  # armed, but the task asked for a pause (the hold key)
+            state, bg, text = "holding", "#b36b00", f"EXECUTOR HOLDING — {html.escape(hold)}"
         else:
             state, bg, text = "armed", "#1d8a3a", "EXECUTOR RUNNING"
         return (
@@ -341,10 +343,11 @@ class DashboardUI:
             # the banner shows what the executor reports, and "no status" once its reports stop
             stale = not self.model.executor_age(now) < self.stale_after
             latched = None if stale else self.model.estop_latched()
-            state = {None: "unknown", True: "latched", False: "armed"}[latched]
+            hold = None if stale else self.model.executor_hold()
+            state = {None: "unknown", True: "latched", False: "armed"}[latched] + (f"/{hold}" if hold else "")
             if state != self._estop_state:
                 self._estop_state = state
-                self._estop_html.content = self._estop_banner(latched)
+                self._estop_html.content = self._estop_banner(latched, hold)
             # redraw the cache on a change, when a frame arrives that an unmatched entry may be waiting
             # for (a cache status can overtake its frame), and once a second for the ages
             thumb_version = v.get(f"image/{self.model.config.thumb_camera}", 0)

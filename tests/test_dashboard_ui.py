@@ -55,6 +55,19 @@ def test_estop_banner_follows_the_executor_and_goes_stale(ui):
     clock.t += 5.0  # the executor stopped reporting: never keep showing its last state
     u.refresh()
     assert banner(u) == "unknown"
+    # the task's hold (the shell game's game master): armed, holding, and why
+    m.on_executor_status({"estop": False, "state": "hold", "hold": True, "hold_reason": "sim: shell_game: <shuffle>"},
+                         clock.t)
+    u.refresh()
+    assert banner(u) == "holding" and "EXECUTOR HOLDING — sim: shell_game: &lt;shuffle&gt;" in u._estop_html.content
+    clock.t += 0.1
+    m.on_executor_status({"estop": True, "state": "estop", "hold": True, "hold_reason": "x"}, clock.t)
+    u.refresh()
+    assert banner(u) == "latched"  # an e-stop outranks a hold
+    clock.t += 0.1
+    m.on_executor_status({"estop": False, "state": "tracking", "hold": False, "hold_reason": ""}, clock.t)
+    u.refresh()
+    assert banner(u) == "armed"
 
 
 def test_cache_block_and_camera_frames(ui):
