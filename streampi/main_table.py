@@ -87,13 +87,14 @@ ROWS = (
         "every seed; T=5 against free 4:3 / 0:34 / 1:11 (session 37)",
         delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am, DAgger drivers and cells held "
-        "until the release", "shell_game_budget_held", {t: (f"bdg2_t{t}", f"bdg2_t{t}_s3") for t in (1, 3, 5)},
+        "until the release", "shell_game_budget_held",
+        {t: (f"bdg2_t{t}", f"bdg2_t{t}_s3", f"bdg2_t{t}_s1") for t in (1, 3, 5)},
         "the row above with HOLD=1: the DAgger drivers hold the arms until the release too (record --hold-until-turn), "
-        "so no driven episode shows an answer-dependent pose. Training seeds 0 / 3: seed 0 from nothing in 44.9 min to "
-        "its models (session 40, tests running beside it for part of it), seed 3 on runs29's stages (session 37). The "
-        "first held drivers completed 33 / 42 % of their episodes, so both ran a second round. T=5 against the row "
-        "above's same seeds 3:31 / 35:4; session 38's seed 0 on shared stages scored 88 % (its run directory was lost "
-        "before its page was made)",
+        "so no driven episode shows an answer-dependent pose. Training seeds 0 / 3 / 1: seeds 0 and 1 from nothing in "
+        "44.9 / 37.0 min to their models (session 40; tests ran beside seed 0 for part of it), seed 3 on runs29's "
+        "stages (session 37). The first held drivers completed 33 / 42 / 45 % of their episodes, so each ran a second "
+        "round. T=5 against the row above's same seeds 3:31 / 35:4 / 15:1; session 38's seed 0 on shared stages "
+        "scored 88 % (its run directory was lost before its page was made)",
         delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am and cached", "shell_game_budget_cached",
         {t: (f"bdg2_t{t}_s3",) for t in (1, 3, 5)},
