@@ -9,10 +9,11 @@ sample the plan at ``now + lookahead`` -> clamp into the joint limits -> per arm
 hold).
 
 Holding (``hold()`` / ``release_hold()``) is a pause that belongs to the task, not a safety stop: the
-arms brake to rest where they are and every chunk is set aside (``held_chunks``, not a refusal:
-no warning, no ``rejected_`` counter) until the release; nothing is latched and the trajectory state is kept, so the first chunk after
-the release is followed from where the arms stopped. The shell game uses it while the game master
-shuffles: a policy that sees the ball must not drift the arms in a way that tells the cup later.
+arms brake to rest where they are and every chunk is set aside (``held_chunks``, not a refusal: no
+warning, no ``rejected_`` counter) until the release; nothing is latched and the trajectory state is
+kept, so the first chunk after the release is followed from where the arms stopped. The shell game
+uses it while the game master shuffles: a policy that sees the ball must not drift the arms in a way
+that tells the cup later.
 
 Collision check (arm-arm, arm-table; off with ``check_collisions=False``): every knot of the merged
 plan is checked before a tick may sample it, but not all in ``submit``. There, only the knots up to
