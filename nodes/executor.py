@@ -49,6 +49,11 @@ ARRIVAL_TICK_MIN = 1e-3  # [s] no extra tick for a chunk when the next scheduled
 SWITCH_INTERVAL = 5e-4
 
 
+def _who_and_why(msg: M.EStop) -> str:
+    """"source: reason" of an e-stop or hold message (its key's name where it names no source) for the executor."""
+    return f"{msg.source or msg.KIND + ' key'}: {msg.reason}".strip(": ")
+
+
 def parse(argv: list[str]) -> argparse.Namespace:
     p = add_args(argparse.ArgumentParser(prog="streampi node executor", description=MANIFEST.doc))
     p.add_argument("--hz", type=float, default=200.0)
@@ -105,13 +110,13 @@ class ExecutorNode:
 
     def on_estop(self, msg: M.EStop) -> None:
         if msg.engaged:
-            self.executor.estop(f"{msg.source or 'estop key'}: {msg.reason}".strip(": "))
+            self.executor.estop(_who_and_why(msg))
         else:
             self.executor.reset_estop()
 
     def on_hold(self, msg: M.Hold) -> None:
         # the wish first, then the executor in use: a restart that replaces it in between reads the wish after
-        self._hold = f"{msg.source or 'hold key'}: {msg.reason}".strip(": ") if msg.engaged else None
+        self._hold = _who_and_why(msg) if msg.engaged else None
         if self._hold is not None:
             self.executor.hold(self._hold)
         else:

@@ -16,6 +16,7 @@ time, so a slow step means older observations, not a paused world.
 from __future__ import annotations
 
 import argparse
+import collections
 import tempfile
 import time
 from pathlib import Path
@@ -54,8 +55,7 @@ def summarize(results: dict[int, dict], first_seed: int, episodes: int) -> dict:
     k, lo_hi = sum(flags), wilson(sum(flags), episodes)
     return {"successes": k, "episodes": episodes, "success_rate": k / episodes, "wilson95": list(lo_hi),
             "seeds": [first_seed, first_seed + episodes - 1], "outcomes": "".join("1" if f else "0" for f in flags),
-            "reasons": {r: sum(1 for s in seeds if results[s]["reason"] == r) for r in
-                        sorted({results[s]["reason"] for s in seeds})},
+            "reasons": dict(sorted(collections.Counter(results[s]["reason"] for s in seeds).items())),
             "median_duration_s": sorted(results[s]["duration"] for s in seeds)[episodes // 2]}
 
 
