@@ -42,7 +42,7 @@ _SPECS = (
     KeySpec("estop", "estop", "estop", "engage (latched) or release the e-stop"),
     KeySpec("hold", "hold", "hold", "hold the arms where they are until released; not latched (task pauses)"),
     KeySpec("sim_reset", "sim/reset", "sim_reset", "queryable: reset the simulator to a task + seed", True),
-    KeySpec("episode", "sim/episode", "episode", "episode result (success, steps, duration)"),
+    KeySpec("episode", "sim/episode", "episode", "episode result (success, steps, duration, the task's outcome: e.g. the cups touched)"),
     KeySpec("world", "sim/world", "world", "privileged world state for scripted experts (sim only)"),
     KeySpec("status", "status/{node}", "status", "heartbeat and counters of one node, 2 Hz"),
     KeySpec("alive", "@alive/{node}", "", "liveliness token of one running node"),

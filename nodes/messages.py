@@ -120,6 +120,15 @@ def plain(obj: Any, depth: int = 0) -> Any:
     return str(obj)
 
 
+def _finite_or_none(v: Any) -> Any:
+    """``v`` (plain) with every non-finite float as None: a task's "closest so far" that never got a value is inf."""
+    if isinstance(v, dict):
+        return {k: _finite_or_none(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_finite_or_none(x) for x in v]
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
 def _check_plain(v: Any, name: str, depth: int = 0) -> Any:
     """Free-form dict fields: only plain values, finite floats."""
     if depth > 16:
@@ -460,15 +469,18 @@ class EpisodeResult(Message):
     duration: float  # simulated seconds
     timestamp: float = 0.0
     reason: str = ""  # "success", "timeout", "reset"
+    outcome: dict = field(default_factory=dict)  # the task's own account (Task.outcome(): e.g. the cups touched)
 
     def _body(self) -> dict:
         return {"task": self.task, "seed": self.seed, "success": self.success, "steps": self.steps,
-                "duration": self.duration, "timestamp": self.timestamp, "reason": self.reason}
+                "duration": self.duration, "timestamp": self.timestamp, "reason": self.reason,
+                "outcome": _finite_or_none(plain(self.outcome))}
 
     @classmethod
     def _from_body(cls, b: dict) -> "EpisodeResult":
         return cls(_str(b, "task", 128), _int(b, "seed"), _get(b, "success", bool), _int(b, "steps"),
-                   _num(b, "duration"), _num(b, "timestamp"), _str(b, "reason", 256))
+                   _num(b, "duration"), _num(b, "timestamp"), _str(b, "reason", 256),
+                   _dict(b, "outcome") if "outcome" in b else {})
 
 
 @dataclass(frozen=True)

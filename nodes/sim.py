@@ -150,7 +150,7 @@ class SimNode:
 
     def _new_episode(self, task: str, seed: int, reason: str) -> None:
         prev = self.ended or M.EpisodeResult(self.task, self.seed, False, self._steps(), float(self.env.sim.time),
-                                             now(), reason)
+                                             now(), reason, self.env.outcome())
         self._load(task, seed)
         self._publish_state()
         if reason != "start":
@@ -170,7 +170,7 @@ class SimNode:
         success = bool(self.env.success())
         if success or self.env.sim.time >= self.env.episode_seconds:
             self.ended = M.EpisodeResult(self.task, self.seed, success, self._steps(), float(self.env.sim.time),
-                                         now(), "success" if success else "timeout")
+                                         now(), "success" if success else "timeout", self.env.outcome())
             self.ended_at = now()
             self.node.count("episodes")
             self.node.count("successes", int(success))

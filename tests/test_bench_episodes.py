@@ -15,6 +15,15 @@ def test_summary_counts_the_seeds_asked_for_in_order():
     assert res["reasons"] == {"success": 2, "timeout": 2} and res["median_duration_s"] == 2.0
     lo, hi = res["wilson95"]
     assert lo < 0.5 < hi
+    assert "touched_any" not in res  # no cups in these results
+
+
+def test_summary_splits_the_shell_games_endings_by_the_cups_touched():
+    touched = {0: [False, False, False], 1: [True, False, False], 2: [False, True, True], 3: [False, True, False]}
+    results = {s: {"success": s == 3, "reason": "x", "duration": 1.0, "steps": 30, "touched": t, "answer": 1}
+               for s, t in touched.items()}
+    res = episodes.summarize(results, 0, 4)
+    assert (res["touched_any"], res["touched_only_right"]) == (3, 1)
 
 
 @pytest.mark.stack
@@ -26,6 +35,8 @@ def test_the_running_stack_plays_the_seeds_asked_for(tmp_path, free):
     doc = json.loads((tmp_path / f"{name}.json").read_text())
     assert doc["seeds"] == [100000, 100001] and set(doc["per_seed"]) == {"100000", "100001"}
     assert doc["episodes"] == 2 and len(doc["outcomes"]) == 2 and sum(doc["reasons"].values()) == 2
+    assert all(len(e["touched"]) == 3 and e["answer"] in (0, 1, 2) for e in doc["per_seed"].values())  # the cups
+    assert 0 <= doc["touched_only_right"] <= doc["touched_any"] <= 2
     assert doc["held"] is not free and doc["policy"]  # the checkpoint's label, or the expert's where none is shipped
     held = doc["executor_counters"].get("held_chunks", 0)
     assert (held > 0 and doc["holds_sent"] >= 2) if not free else (held == 0 and doc["holds_sent"] == 0)

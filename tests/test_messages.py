@@ -36,7 +36,7 @@ def samples() -> list[M.Message]:
         M.CacheReset(5.0, "operator"),
         M.EStop(True, 6.0, "dashboard", "button"),
         M.Hold(True, 6.5, "sim", "shell_game: not the robot's turn"),
-        M.EpisodeResult("shell_game", 3, True, 240, 8.0, 7.0, "success"),
+        M.EpisodeResult("shell_game", 3, True, 240, 8.0, 7.0, "success", {"touched": [False, True, False], "answer": 1}),
         M.WorldState("cup_sleeve", 8.0, {"cup": [0.1, 0.2, 0.3, 1, 0, 0, 0], "phase": "grasp"}, seed=2, seq=5),
         M.SimReset("pen_bottle", 4),
         M.SimReset(),
@@ -72,6 +72,14 @@ def test_images_decode_to_pixels():
     jpg = M.decode(M.Image.from_array("front", img, 0.0, 0, jpeg_quality=95).encode(), "image")
     assert jpg.encoding == "jpeg" and len(jpg.data) < img.nbytes
     assert np.abs(jpg.to_array().astype(int) - img).mean() < 4  # lossy, but close on a smooth image
+
+
+def test_episode_outcome_sends_a_closest_so_far_that_never_got_a_value_as_none():
+    msg = M.EpisodeResult("rolling_ball", 1, False, 10, 0.3, 1.0, "reset", {"closest_cm": math.inf, "xs": [1.0, -math.inf]})
+    back = M.decode(msg.encode(), M.EpisodeResult)
+    assert back.outcome == {"closest_cm": None, "xs": [1.0, None]}
+    old = msgpack.packb({"k": "episode", "v": M.VERSION, "b": {k: v for k, v in msg._body().items() if k != "outcome"}})
+    assert M.decode(old, M.EpisodeResult).outcome == {}  # a sender from before the field
 
 
 def test_chunk_converts_back_to_action_chunk():

@@ -192,7 +192,7 @@ class ShellGame(TaskEnv):
                 "answer": int(self.answer), "touched": self.touched.tolist()}
 
     def outcome(self) -> dict:
-        return {"touched": [bool(t) for t in self.touched]}  # motor competence vs memory
+        return {"touched": [bool(t) for t in self.touched], "answer": int(self.answer)}  # motor competence vs memory
 
     def expert(self) -> "ShellGameExpert":
         return ShellGameExpert(self.level)

@@ -24,6 +24,7 @@ from pathlib import Path
 from streampi.bench import report
 from streampi.bench.stats import loadavg
 from streampi.evaluate import wilson
+from streampi.experiments import touch_split
 
 LAUNCH = Path(__file__).resolve().parents[2] / "launch" / "sim.toml"
 NODES = "sim,policy,executor"
@@ -53,7 +54,8 @@ def summarize(results: dict[int, dict], first_seed: int, episodes: int) -> dict:
     seeds = range(first_seed, first_seed + episodes)
     flags = [bool(results[s]["success"]) for s in seeds]
     k, lo_hi = sum(flags), wilson(sum(flags), episodes)
-    return {"successes": k, "episodes": episodes, "success_rate": k / episodes, "wilson95": list(lo_hi),
+    split = touch_split({"episodes_detail": [results[s] for s in seeds]})  # the shell game's cups; None elsewhere
+    return {**({"touched_any": split[0], "touched_only_right": split[1]} if split else {}), "successes": k, "episodes": episodes, "success_rate": k / episodes, "wilson95": list(lo_hi),
             "seeds": [first_seed, first_seed + episodes - 1], "outcomes": "".join("1" if f else "0" for f in flags),
             "reasons": dict(sorted(collections.Counter(results[s]["reason"] for s in seeds).items())),
             "median_duration_s": sorted(results[s]["duration"] for s in seeds)[episodes // 2]}
@@ -85,7 +87,8 @@ def run(args: argparse.Namespace, workdir: Path) -> dict:
             out: dict[int, dict] = {}
             for m in probe.messages("episode"):
                 if m.timestamp > t_reset and m.seed in wanted and m.reason != "reset" and m.seed not in out:
-                    out[m.seed] = {"success": m.success, "reason": m.reason, "duration": m.duration, "steps": m.steps}
+                    out[m.seed] = {"success": m.success, "reason": m.reason, "duration": m.duration, "steps": m.steps,
+                                   **m.outcome}
             return out
 
         # an episode lasts at most its task's seconds plus the reset pause: allow 4x that
@@ -125,6 +128,8 @@ def main(argv: list[str]) -> int:
           ", ".join(f"{r} {n}" for r, n in res["reasons"].items()), counters.get("held_chunks", 0), refused,
           res["sim_real_time_factor"]]])
     table += f"\n\npolicy: {res['policy']}; {res['episodes_wall_s']:.0f} s for the episodes, {res['startup_s']:.0f} s start-up"
+    if "touched_any" in res:  # as streampi eval reports it: motor failures (no cup) apart from wrong choices
+        table += f"; touched a cup {res['touched_any']}/{res['episodes']}, only the right one {res['touched_only_right']}"
     payload = {"launch": args.launch, "nodes": NODES, **res, "loadavg_start": load_start, "loadavg_end": loadavg(),
                "wall_s": round(time.monotonic() - t0, 1)}
     report.write(args.name, payload, table, " ".join(["streampi bench episodes", *argv]), out_dir=args.out)
