@@ -76,7 +76,7 @@ def test_touch_split_separates_no_touch_from_wrong_cup():
            {"answer": 1, "touched": [False, False, True]},   # wrong cup
            {"answer": 2, "touched": [False, True, True]},    # right one and another: a failure
            {"answer": 2, "touched": [False, False, False]}]  # reached none
-    assert touch_split({"episodes_detail": eps}) == (3, 1)
+    assert touch_split({"episodes_detail": eps}) == (3, 1, 1)
     assert touch_split({"episodes_detail": [{"success": True}]}) is None
 
 

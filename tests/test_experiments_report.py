@@ -45,7 +45,7 @@ def test_report_writes_table_json_and_plot(tmp_path, cells):
     assert "| a_t1: train T=1, 600 steps → eval T=1 sliding δ=7 | 1/4 | 25.0 % |" in text
     assert "eval T=5 sliding δ=5" in text
     assert ("eval T=5 sliding δ~U{3..7}" in text) == (cells > 2)  # the jittered cells say so
-    assert "touched a cup 4/4; only the right one 1/4" in text  # a cup in every episode, only the right one in one
+    assert "touched a cup 4/4; only the right one 1/4; the right one and another 0" in text  # the right one in one
     assert text.count("streampi eval --checkpoint") == cells  # one command line per cell
     doc = json.loads(out.joinpath("demo.json").read_text())
     assert len(doc["cells"]) == cells and doc["cells"][0]["seeds"] == [100000, 100003]
