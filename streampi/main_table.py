@@ -88,13 +88,15 @@ ROWS = (
         delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am, DAgger drivers and cells held "
         "until the release", "shell_game_budget_held",
-        {t: (f"bdg2_t{t}", f"bdg2_t{t}_s3", f"bdg2_t{t}_s1") for t in (1, 3, 5)},
+        {t: (f"bdg2_t{t}", f"bdg2_t{t}_s3", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2") for t in (1, 3, 5)},
         "the row above with HOLD=1: the DAgger drivers hold the arms until the release too (record --hold-until-turn), "
-        "so no driven episode shows an answer-dependent pose. Training seeds 0 / 3 / 1: seeds 0 and 1 from nothing in "
-        "44.9 / 37.0 min to their models (session 40; tests ran beside seed 0 for part of it), seed 3 on runs29's "
-        "stages (session 37). The first held drivers completed 33 / 42 / 45 % of their episodes, so each ran a second "
-        "round. T=5 against the row above's same seeds 3:31 / 35:4 / 15:1; session 38's seed 0 on shared stages "
-        "scored 88 % (its run directory was lost before its page was made)",
+        "so no driven episode shows an answer-dependent pose. Training seeds 0 / 3 / 1 / 2: seeds 0, 1 and 2 from "
+        "nothing in 44.9 / 37.0 / 38.4 min to their models (sessions 40-41; tests ran beside seed 0 for part of it), "
+        "seed 3 on runs29's stages (session 37). The first held drivers completed 33 / 42 / 45 / 28 % of their "
+        "episodes, so each ran a second round. The final T=5 models touch the right cup in 90 / – / 96 / 95 %; most of "
+        "their failures touch a second cup as well (22 of 32 / – / 3 of 7 / 18 of 23). T=5 against the row above's "
+        "same seeds 3:31 / 35:4 / 15:1; session 38's seed 0 on shared stages scored 88 % (its run directory was lost "
+        "before its page was made)",
         delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am and cached", "shell_game_budget_cached",
         {t: (f"bdg2_t{t}_s3",) for t in (1, 3, 5)},
