@@ -58,15 +58,16 @@ def upper_median(values) -> float:
 
 def touch_split(result: dict) -> tuple[int, int, int] | None:
     """Shell game: (episodes in which an arm touched any cup, of those the ones that touched only the right one,
-    and the ones that touched the right one and another), separating motor failures (no touch) and wrong choices
-    from hedges (the right cup remembered, a second cup touched as well); None for other tasks."""
+    and the failures that touched the right one too), separating motor failures (no touch) and wrong choices from
+    corrections: an episode ends at its success, so a failure that touched the right cup touched a wrong one first
+    (or in the same frame). None for other tasks."""
     eps = result.get("episodes_detail") or []
     if not eps or "touched" not in eps[0]:
         return None
     touched = [e for e in eps if any(e["touched"])]
-    right = [e for e in touched if e["touched"][e["answer"]]]
-    only_right = sum(sum(e["touched"]) == 1 for e in right)
-    return len(touched), only_right, len(right) - only_right
+    only_right = sum(e["touched"][e["answer"]] and sum(e["touched"]) == 1 for e in touched)
+    wrong_then_right = sum(e["touched"][e["answer"]] and not e["success"] for e in touched)
+    return len(touched), only_right, wrong_then_right
 
 
 LONG_ROLL_CM = 10.0  # about the median roll of the evaluation seeds
@@ -193,8 +194,8 @@ def outcome_text(result: dict) -> tuple[str, dict]:
     split = touch_split(result)
     if split:
         return (f"touched a cup {split[0]}/{result['episodes']}; only the right one {split[1]}/{split[0]}; "
-                f"the right one and another {split[2]}"), \
-            {"touched_any": split[0], "touched_only_right": split[1], "touched_right_and_another": split[2]}
+                f"a wrong one first, then the right one {split[2]}"), \
+            {"touched_any": split[0], "touched_only_right": split[1], "touched_wrong_then_right": split[2]}
     bottle = bottle_split(result)
     if bottle:
         (ks, ns), (kl, nl) = bottle["short_roll"], bottle["long_roll"]

@@ -93,8 +93,9 @@ ROWS = (
         "so no driven episode shows an answer-dependent pose. Training seeds 0 / 3 / 1 / 2: seeds 0, 1 and 2 from "
         "nothing in 44.9 / 37.0 / 38.4 min to their models (sessions 40-41; tests ran beside seed 0 for part of it), "
         "seed 3 on runs29's stages (session 37). The first held drivers completed 33 / 42 / 45 / 28 % of their "
-        "episodes, so each ran a second round. The final T=5 models touch the right cup in 90 / – / 96 / 95 %; most of "
-        "their failures touch a second cup as well (22 of 32 / – / 3 of 7 / 18 of 23). T=5 against the row above's "
+        "episodes, so each ran a second round. Most of the final T=5 models' failures touch a wrong cup first, then "
+        "the right one (22 of 32 / – / 3 of 7 / 18 of 23); noise scale 0 or one noise draw per episode, tried on the "
+        "selection seeds, remove most of those but score lower (64-82 % against 68-90 %). T=5 against the row above's "
         "same seeds 3:31 / 35:4 / 15:1; session 38's seed 0 on shared stages scored 88 % (its run directory was lost "
         "before its page was made)",
         delta=7, trained="", held=True),

@@ -23,7 +23,7 @@ def test_summary_splits_the_shell_games_endings_by_the_cups_touched():
     results = {s: {"success": s == 3, "reason": "x", "duration": 1.0, "steps": 30, "touched": t, "answer": 1}
                for s, t in touched.items()}
     res = episodes.summarize(results, 0, 4)
-    assert (res["touched_any"], res["touched_only_right"], res["touched_right_and_another"]) == (3, 1, 1)
+    assert (res["touched_any"], res["touched_only_right"], res["touched_wrong_then_right"]) == (3, 1, 1)
 
 
 @pytest.mark.stack

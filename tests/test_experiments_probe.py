@@ -72,10 +72,10 @@ def test_shadow_probe_scores_the_expert_fully_and_a_fixed_cup_by_its_share(monke
 def test_touch_split_separates_no_touch_from_wrong_cup():
     from streampi.experiments import touch_split
 
-    eps = [{"answer": 0, "touched": [True, False, False]},   # right
-           {"answer": 1, "touched": [False, False, True]},   # wrong cup
-           {"answer": 2, "touched": [False, True, True]},    # right one and another: a failure
-           {"answer": 2, "touched": [False, False, False]}]  # reached none
+    eps = [{"answer": 0, "touched": [True, False, False], "success": True},    # right
+           {"answer": 1, "touched": [False, False, True], "success": False},   # wrong cup
+           {"answer": 2, "touched": [False, True, True], "success": False},    # a wrong one first, then the right one
+           {"answer": 2, "touched": [False, False, False], "success": False}]  # reached none
     assert touch_split({"episodes_detail": eps}) == (3, 1, 1)
     assert touch_split({"episodes_detail": [{"success": True}]}) is None
 

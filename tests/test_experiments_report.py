@@ -22,7 +22,7 @@ def _checkpoint(tmp_path, name: str, frames: int, views: int = 1):
 
 def _eval(tmp_path, ck, frames: int, interval: int, jitter: bool, answers_right: list[bool], tag: str, seed: int = 100000):
     n, k = len(answers_right), sum(answers_right)
-    detail = [{"answer": 0, "touched": [ok, not ok, False]} for ok in answers_right]
+    detail = [{"answer": 0, "touched": [ok, not ok, False], "success": ok} for ok in answers_right]
     r = {"config": {"checkpoint": str(ck), "frames": frames, "cache": "sliding", "interval": interval, "jitter": jitter, "seed": seed},
          "successes": k, "episodes": n, "success_rate": k / n, "wilson95": [max(0.0, k / n - 0.2), min(1.0, k / n + 0.2)],
          "by_swaps": {"0": {"rate": k / n, "episodes": n}}, "mean_policy_step_s": 0.015, "wall_s": 3.0,
@@ -45,7 +45,7 @@ def test_report_writes_table_json_and_plot(tmp_path, cells):
     assert "| a_t1: train T=1, 600 steps → eval T=1 sliding δ=7 | 1/4 | 25.0 % |" in text
     assert "eval T=5 sliding δ=5" in text
     assert ("eval T=5 sliding δ~U{3..7}" in text) == (cells > 2)  # the jittered cells say so
-    assert "touched a cup 4/4; only the right one 1/4; the right one and another 0" in text  # the right one in one
+    assert "touched a cup 4/4; only the right one 1/4; a wrong one first, then the right one 0" in text  # the right one in one
     assert text.count("streampi eval --checkpoint") == cells  # one command line per cell
     doc = json.loads(out.joinpath("demo.json").read_text())
     assert len(doc["cells"]) == cells and doc["cells"][0]["seeds"] == [100000, 100003]

@@ -55,7 +55,7 @@ def summarize(results: dict[int, dict], first_seed: int, episodes: int) -> dict:
     flags = [bool(results[s]["success"]) for s in seeds]
     k, lo_hi = sum(flags), wilson(sum(flags), episodes)
     split = touch_split({"episodes_detail": [results[s] for s in seeds]})  # the shell game's cups; None elsewhere
-    cups = {"touched_any": split[0], "touched_only_right": split[1], "touched_right_and_another": split[2]} if split else {}
+    cups = {"touched_any": split[0], "touched_only_right": split[1], "touched_wrong_then_right": split[2]} if split else {}
     return {**cups, "successes": k, "episodes": episodes, "success_rate": k / episodes, "wilson95": list(lo_hi),
             "seeds": [first_seed, first_seed + episodes - 1], "outcomes": "".join("1" if f else "0" for f in flags),
             "reasons": dict(sorted(collections.Counter(results[s]["reason"] for s in seeds).items())),
@@ -131,7 +131,7 @@ def main(argv: list[str]) -> int:
     table += f"\n\npolicy: {res['policy']}; {res['episodes_wall_s']:.0f} s for the episodes, {res['startup_s']:.0f} s start-up"
     if "touched_any" in res:  # as streampi eval reports it: motor failures (no cup) apart from wrong choices
         table += (f"; touched a cup {res['touched_any']}/{res['episodes']}, only the right one "
-                  f"{res['touched_only_right']}, the right one and another {res['touched_right_and_another']}")
+                  f"{res['touched_only_right']}, a wrong one first, then the right one {res['touched_wrong_then_right']}")
     payload = {"launch": args.launch, "nodes": NODES, **res, "loadavg_start": load_start, "loadavg_end": loadavg(),
                "wall_s": round(time.monotonic() - t0, 1)}
     report.write(args.name, payload, table, " ".join(["streampi bench episodes", *argv]), out_dir=args.out)
