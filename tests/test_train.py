@@ -125,6 +125,21 @@ def test_widen_when_takes_more_threads_from_the_step_its_file_appears(dataset, t
     assert [(r["step"], r["threads"]) for r in log] == [(1, 1), (2, 1), (3, 1), (4, 2), (5, 2)]
     assert json.loads((tmp_path / "a/final/config.json").read_text())["extra"]["train"]["widened_at_step"] == 3
 
+    # The budget recipe's T=5 lane widens when the other lane ends, a moment that depends on the machine. With the
+    # vision tower frozen (the stages where it widens) the threads change nothing, to the bit (session 41 checked a
+    # real stage, bw's T=5, too); training the tower, two threads differ from one in the last bits of a float.
+    try:
+        frozen = ("--init", str(tmp_path / "a/final"), "--freeze-vision")
+        for name, threads in (("one", ()), ("two", ("--widen-when", str(marker), "--widen-threads", "2"))):
+            main(_args(dataset, tmp_path / f"frozen_{name}", 5, *frozen, *threads))
+            main(_args(dataset, tmp_path / f"trained_{name}", 5, *threads))
+    finally:
+        torch.set_num_threads(before)
+    w = {n: load_file(tmp_path / n / "final/model.safetensors") for n in ("frozen_one", "frozen_two", "trained_one", "trained_two")}
+    assert all(torch.equal(w["frozen_one"][k], w["frozen_two"][k]) for k in w["frozen_one"])
+    for k in w["trained_one"]:
+        torch.testing.assert_close(w["trained_one"][k], w["trained_two"][k], rtol=0, atol=1e-6)
+
 
 def test_freeze_vision_keeps_the_towers_init_weights_and_trains_the_rest(dataset, tmp_path):
     main(_args(dataset, tmp_path / "a", 2, "--frames", "1"))
