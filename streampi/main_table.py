@@ -99,6 +99,15 @@ ROWS = (
         "same seeds 3:31 / 35:4 / 15:1; session 38's seed 0 on shared stages scored 88 % (its run directory was lost "
         "before its page was made)",
         delta=7, trained="", held=True),
+    Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am, DAgger drivers and cells held "
+        "until the release, up to three DAgger rounds", "shell_game_budget_held",
+        {t: (f"bdg3_t{t}", f"bdg2_t{t}_s3", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2") for t in (1, 3, 5)},
+        "the row above with MAX_ROUNDS=3, HOLD=1's default since session 41 (a held first driver is at chance): a third "
+        "round where the second round's driver completed under 80 %. Only seed 0's did (76.7 %; seeds 3 / 1 / 2: 88 / "
+        "83 / 83 %, so their models are the row above's); its third round took 6.7 min more (51.6 min from nothing "
+        "to its models) and gave T=5 81 % against 68 % (paired 16:3). Decided after seeing seed 0's two-round "
+        "evaluation, so that seed's number is not a clean held-out one",
+        delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am and cached", "shell_game_budget_cached",
         {t: (f"bdg2_t{t}_s3",) for t in (1, 3, 5)},
         "the row above with CACHE_VISION=1 (each frame's tower output computed once, no colour augmentation in the "

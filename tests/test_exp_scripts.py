@@ -532,6 +532,19 @@ def test_shell_game_budget_auto_runs_another_round_while_the_last_driver_was_wea
     assert not (runs / f"sg_bdg{rounds + 1}_s1").exists()
 
 
+def test_shell_game_budget_with_hold_allows_a_third_round(tmp_path: Path) -> None:
+    """HOLD=1: MAX_ROUNDS defaults to 3 (the first held driver is at chance; session 41): seed 0's drivers 33.3 and
+    76.7 % give three rounds; MAX_ROUNDS=2 still stops at two."""
+    for most, rounds in (("", 3), ("2", 2)):
+        runs = tmp_path / f"runs{most}"
+        env = {"MAX_ROUNDS": most} if most else {}
+        log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5", HOLD="1",
+                            FAKE_DRIVER_SUCCESS="bw=33.3,bdg=76.7,bdg2=67.5", **env)
+        recorded = [os.path.basename(e["out"]) for e in log if e["command"] == "record"][1:]
+        assert recorded == ["sg_bdg", "sg_bdg2", "sg_bdg3"][:rounds]
+        assert f"at most {most or 3}: round {rounds + 1} 0" in (runs / "budget_times.txt").read_text()
+
+
 def test_shell_game_budget_recipe_with_hold_holds_the_dagger_drivers_and_the_cells(tmp_path: Path) -> None:
     """HOLD=1 exp_shell_game_budget.sh (session 37): every DAgger recording passes record --hold-until-turn, the
     noisy demonstrations do not need it (the expert holds anyway), and every cell is evaluated held (<cell>_i7_hold)."""
