@@ -88,8 +88,8 @@ def run(args: argparse.Namespace, workdir: Path) -> dict:
             out: dict[int, dict] = {}
             for m in probe.messages("episode"):
                 if m.timestamp > t_reset and m.seed in wanted and m.reason != "reset" and m.seed not in out:
-                    out[m.seed] = {"success": m.success, "reason": m.reason, "duration": m.duration, "steps": m.steps,
-                                   **m.outcome}
+                    out[m.seed] = {**m.outcome, "success": m.success, "reason": m.reason, "duration": m.duration,
+                                   "steps": m.steps}  # the task's own keys never override the result's
             return out
 
         # an episode lasts at most its task's seconds plus the reset pause: allow 4x that
