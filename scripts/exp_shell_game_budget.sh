@@ -19,7 +19,7 @@
 #     bdg 93 and 87 %. Round k: 120 more episodes driven by the last round's T=5 model (seeds
 #     7000 + 120 * (k - 1) + 500 * seed ..), added to a copy of the last round's data; 600 steps from it for every T.
 #     A third round (session 32, MAX_ROUNDS=3: seed 1's second driver completed 72 %) left its T=5 at 78 % (79 after
-#     two; paired 6 : 7), so the default stops at two; with HOLD=1 at three (session 41, below);
+#     two; paired 6 : 7), so the default stops at two;
 #  4) the cells: 100 episodes (seeds 100000..), no shuffle, the policy every 7 frames: T=1, T=3, T=5 sliding, T=5 run
 #     at T=1, for the final stage (the last round's) and, for the learning curve, every round before it and bw.
 # Every stage after b1 trains 2 600 batch-32 steps per T (b2ad's batch 64 counted twice). The T runs train in two
@@ -40,9 +40,9 @@
 # cells hold them too (eval --hold-until-turn, results <cell>_i7_hold): free, a policy that sees the ball drifts the
 # arms per cup and a single-frame model learns to read the answer off that pose. Use its own run directory: the
 # stages' names do not say it. Held, bw's T=5 model is at chance (26-41 %, seeds 0-3), so the first round's driver
-# completes 28-45 % and its round is mostly spent: MAX_ROUNDS defaults to 3. Session 41 set it after seeing seed 0's
-# evaluation (two rounds: T=5 68 %); its third round (driver 76.7 % < 80 %) gave 81 %, paired with two 16 : 3; seeds
-# 1-3's second drivers completed 83-88 %, so the rule stops them at two either way (docs/results/shell_game_budget_held.md).
+# completes 28-45 % and its round is mostly spent. Session 41 tried MAX_ROUNDS=3 (after seeing seed 0's two-round
+# T=5 68 %): seed 0's third round gave 81 % (paired with two 16 : 3), then seed 4, run from nothing to test it, went
+# from 82 % after two rounds to 74 % after three. So the default stays at two (docs/results/shell_game_budget_held.md).
 # Usage: [ROUNDS=auto|N] [MAX_ROUNDS=2] [FREEZE_FROM=STAGE [CACHE_VISION=1]] [HOLD=1] scripts/exp_shell_game_budget.sh [run_dir] [seed] [T...]
 #   (session 28: /work/runs20 0 1 3 5; 29: /work/runs21 1 1 3 5; 30: /work/runs23 3 1 3 5; 31: /work/runs24 4 1 3 5)
 set -euo pipefail
@@ -55,8 +55,7 @@ SFX=$([ "$SEED" = 0 ] && echo "" || echo "_s$SEED")
 DS=$RUNS/sg_b240
 ROUNDS=${ROUNDS:-auto}  # DAgger rounds: a number, or auto (another one while the last one's driver was weak; see 3b)
 ROUND2_BELOW=${ROUND2_BELOW:-80}  # auto's threshold: the last driver's success rate in %, the issue's T=5 target
-# auto's most rounds: 2, or 3 with HOLD=1, where the first round's driver is at chance (see HOLD=1 below)
-MAX_ROUNDS=${MAX_ROUNDS:-$([ "${HOLD:-0}" = 1 ] && echo 3 || echo 2)}
+MAX_ROUNDS=${MAX_ROUNDS:-2}  # auto's most rounds (a third held round helped seed 0 and hurt seed 4: see HOLD=1 below)
 FREEZE_ORDER="b2a b2ax b2ad b2am bw bdg"  # the fine-tuning stages in the order they run
 # stage_rank STAGE: STAGE's place in FREEZE_ORDER (bdg2, bdg3, ..: bdg's)
 stage_rank() {

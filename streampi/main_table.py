@@ -88,25 +88,24 @@ ROWS = (
         delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am, DAgger drivers and cells held "
         "until the release", "shell_game_budget_held",
-        {t: (f"bdg2_t{t}", f"bdg2_t{t}_s3", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2") for t in (1, 3, 5)},
+        {t: (f"bdg2_t{t}", f"bdg2_t{t}_s3", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2", f"bdg2_t{t}_s4") for t in (1, 3, 5)},
         "the row above with HOLD=1: the DAgger drivers hold the arms until the release too (record --hold-until-turn), "
-        "so no driven episode shows an answer-dependent pose. Training seeds 0 / 3 / 1 / 2: seeds 0, 1 and 2 from "
-        "nothing in 44.9 / 37.0 / 38.4 min to their models (sessions 40-41; tests ran beside seed 0 for part of it), "
-        "seed 3 on runs29's stages (session 37). The first held drivers completed 33 / 42 / 45 / 28 % of their "
+        "so no driven episode shows an answer-dependent pose. Training seeds 0 / 3 / 1 / 2 / 4: all but seed 3 from "
+        "nothing, in 44.9 / 37.0 / 38.4 / 41.9 min to their models (sessions 40-41; tests ran beside seeds 0 and 4 for part of it), "
+        "seed 3 on runs29's stages (session 37). The first held drivers completed 33 / 42 / 45 / 28 / 36 % of their "
         "episodes, so each ran a second round. Most of the final T=5 models' failures touch a wrong cup first, then "
-        "the right one (22 of 32 / – / 3 of 7 / 18 of 23); noise scale 0 or one noise draw per episode, tried on the "
+        "the right one (22 of 32 / – / 3 of 7 / 18 of 23 / 17 of 18); noise scale 0 or one noise draw per episode, tried on the "
         "selection seeds, remove most of those but score lower (64-82 % against 68-90 %). T=5 against the row above's "
         "same seeds 3:31 / 35:4 / 15:1; session 38's seed 0 on shared stages scored 88 % (its run directory was lost "
         "before its page was made)",
         delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am, DAgger drivers and cells held "
         "until the release, up to three DAgger rounds", "shell_game_budget_held",
-        {t: (f"bdg3_t{t}", f"bdg2_t{t}_s3", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2") for t in (1, 3, 5)},
-        "the row above with MAX_ROUNDS=3, HOLD=1's default since session 41 (a held first driver is at chance): a third "
-        "round where the second round's driver completed under 80 %. Only seed 0's did (76.7 %; seeds 3 / 1 / 2: 88 / "
-        "83 / 83 %, so their models are the row above's); its third round took 6.7 min more (51.6 min from nothing "
-        "to its models) and gave T=5 81 % against 68 % (paired 16:3). Decided after seeing seed 0's two-round "
-        "evaluation, so that seed's number is not a clean held-out one",
+        {t: (f"bdg3_t{t}", f"bdg2_t{t}_s3", f"bdg2_t{t}_s1", f"bdg2_t{t}_s2", f"bdg3_t{t}_s4") for t in (1, 3, 5)},
+        "the row above with MAX_ROUNDS=3 (session 41; not the default): a third round where the second round's driver "
+        "completed under 80 %: seeds 0 and 4 (76.7 / 68.3 %; seeds 3 / 1 / 2: 88 / 83 / 83 %, so their models are the "
+        "row above's). Tried on seed 0 after seeing its two-round result (T=5 81 % against 68 %, paired 16:3), then "
+        "tested on seed 4 from nothing: 74 % against 82 % (0:8). The third round takes 6.7-7.0 min",
         delta=7, trained="", held=True),
     Row("shell game, the budget recipe, compact prompt, vision tower frozen from b2am and cached", "shell_game_budget_cached",
         {t: (f"bdg2_t{t}_s3",) for t in (1, 3, 5)},

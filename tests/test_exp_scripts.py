@@ -532,17 +532,17 @@ def test_shell_game_budget_auto_runs_another_round_while_the_last_driver_was_wea
     assert not (runs / f"sg_bdg{rounds + 1}_s1").exists()
 
 
-def test_shell_game_budget_with_hold_allows_a_third_round(tmp_path: Path) -> None:
-    """HOLD=1: MAX_ROUNDS defaults to 3 (the first held driver is at chance; session 41): seed 0's drivers 33.3 and
-    76.7 % give three rounds; MAX_ROUNDS=2 still stops at two."""
-    for most, rounds in (("", 3), ("2", 2)):
+def test_shell_game_budget_with_hold_stops_at_two_rounds_unless_asked_for_three(tmp_path: Path) -> None:
+    """HOLD=1 keeps MAX_ROUNDS=2 (session 41: a third round helped seed 0 and hurt seed 4); MAX_ROUNDS=3 with seed 0's
+    drivers (33.3 and 76.7 %) runs a third round."""
+    for most, rounds in (("", 2), ("3", 3)):
         runs = tmp_path / f"runs{most}"
         env = {"MAX_ROUNDS": most} if most else {}
         log = run_with_fake(tmp_path, "exp_shell_game_budget.sh", str(runs), "0", "1", "5", HOLD="1",
                             FAKE_DRIVER_SUCCESS="bw=33.3,bdg=76.7,bdg2=67.5", **env)
         recorded = [os.path.basename(e["out"]) for e in log if e["command"] == "record"][1:]
         assert recorded == ["sg_bdg", "sg_bdg2", "sg_bdg3"][:rounds]
-        assert f"at most {most or 3}: round {rounds + 1} 0" in (runs / "budget_times.txt").read_text()
+        assert f"at most {most or 2}: round {rounds + 1} 0" in (runs / "budget_times.txt").read_text()
 
 
 def test_shell_game_budget_recipe_with_hold_holds_the_dagger_drivers_and_the_cells(tmp_path: Path) -> None:
