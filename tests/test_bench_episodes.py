@@ -24,6 +24,7 @@ def test_summary_splits_the_shell_games_endings_by_the_cups_touched():
                for s, t in touched.items()}
     res = episodes.summarize(results, 0, 4)
     assert (res["touched_any"], res["touched_only_right"], res["touched_wrong_then_right"]) == (3, 1, 1)
+    assert res["cups"] == "touched a cup 3/4; only the right one 1/3; a wrong one first, then the right one 1"
 
 
 @pytest.mark.stack

@@ -24,7 +24,7 @@ from pathlib import Path
 from streampi.bench import report
 from streampi.bench.stats import loadavg
 from streampi.evaluate import wilson
-from streampi.experiments import touch_split
+from streampi.experiments import outcome_text, touch_split
 
 LAUNCH = Path(__file__).resolve().parents[2] / "launch" / "sim.toml"
 NODES = "sim,policy,executor"
@@ -54,9 +54,10 @@ def summarize(results: dict[int, dict], first_seed: int, episodes: int) -> dict:
     seeds = range(first_seed, first_seed + episodes)
     flags = [bool(results[s]["success"]) for s in seeds]
     k, lo_hi = sum(flags), wilson(sum(flags), episodes)
-    split = touch_split({"episodes_detail": [results[s] for s in seeds]})  # the shell game's cups; None elsewhere
-    cups = {"touched_any": split[0], "touched_only_right": split[1], "touched_wrong_then_right": split[2]} if split else {}
-    return {**cups, "successes": k, "episodes": episodes, "success_rate": k / episodes, "wilson95": list(lo_hi),
+    detail = {"episodes_detail": [results[s] for s in seeds], "episodes": episodes}
+    # the shell game's cups, in streampi eval's words and fields; nothing for other tasks
+    cups_text, cups = outcome_text(detail) if touch_split(detail) else ("", {})
+    return {**cups, **({"cups": cups_text} if cups else {}), "successes": k, "episodes": episodes, "success_rate": k / episodes, "wilson95": list(lo_hi),
             "seeds": [first_seed, first_seed + episodes - 1], "outcomes": "".join("1" if f else "0" for f in flags),
             "reasons": dict(sorted(collections.Counter(results[s]["reason"] for s in seeds).items())),
             "median_duration_s": sorted(results[s]["duration"] for s in seeds)[episodes // 2]}
@@ -129,9 +130,8 @@ def main(argv: list[str]) -> int:
           ", ".join(f"{r} {n}" for r, n in res["reasons"].items()), counters.get("held_chunks", 0), refused,
           res["sim_real_time_factor"]]])
     table += f"\n\npolicy: {res['policy']}; {res['episodes_wall_s']:.0f} s for the episodes, {res['startup_s']:.0f} s start-up"
-    if "touched_any" in res:  # as streampi eval reports it: motor failures (no cup) apart from wrong choices
-        table += (f"; touched a cup {res['touched_any']}/{res['episodes']}, only the right one "
-                  f"{res['touched_only_right']}, a wrong one first, then the right one {res['touched_wrong_then_right']}")
+    if "cups" in res:  # as streampi eval reports it: motor failures (no cup) apart from wrong choices
+        table += f"; {res['cups']}"
     payload = {"launch": args.launch, "nodes": NODES, **res, "loadavg_start": load_start, "loadavg_end": loadavg(),
                "wall_s": round(time.monotonic() - t0, 1)}
     report.write(args.name, payload, table, " ".join(["streampi bench episodes", *argv]), out_dir=args.out)
